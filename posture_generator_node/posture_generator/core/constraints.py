@@ -1,0 +1,308 @@
+"""The constraint blocks of the posture NLP.
+
+Each block has a size, bounds, a fixed sparsity `structure(layout)` (rows x variables) and
+`calc(kin, x)` returning its values and a dense Jacobian (q-columns with respect to the tangent v;
+the NLP maps them to its variables). Forces are world-frame variables at the corners of surface A
+(the force A applies on B); the location (x, y, theta) places A's centre on B's surface.
+"""
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .spatial import FLIP_X, rot_z, skew
+
+CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+CONE_SMOOTHING = 1e-3  # N: keeps the cone's gradient defined at zero force
+INF = 2e19
+
+
+class Layout:
+    """Where each variable lives in x: the q increment, then per contact 3 location + 4x3 forces."""
+
+    def __init__(self, nv: int, contacts):
+        self.nv = nv
+        self.offsets = {}
+        n = nv
+        for contact in contacts:
+            self.offsets[contact.id] = n
+            n += 15
+        self.n = n
+
+    def location(self, contact_id):
+        start = self.offsets[contact_id]
+        return slice(start, start + 3)
+
+    def force(self, contact_id, corner):
+        start = self.offsets[contact_id] + 3 + 3 * corner
+        return slice(start, start + 3)
+
+    def forces(self, contact_id):
+        start = self.offsets[contact_id] + 3
+        return slice(start, start + 12)
+
+
+def corners_local(surface) -> np.ndarray:
+    """Corners of a surface's rectangle in its own frame (4 x 3)."""
+    hx, hy = surface.half_extents
+    return np.column_stack([CORNER_SIGNS[:, 0] * hx, CORNER_SIGNS[:, 1] * hy, np.zeros(4)])
+
+
+def contact_points(kin, contact) -> np.ndarray:
+    placement = kin.frame(contact.a.frame_id)
+    return corners_local(contact.a) @ placement.rotation.T + placement.translation
+
+
+class ContactPose:
+    """A's frame sits on B's surface at (x, y) turned by theta, normals opposed (6 equalities)."""
+
+    def __init__(self, system, contact, layout):
+        self.contact, self.layout, self.system = contact, layout, system
+        self.size = 6
+        self.lower = np.zeros(6)
+        self.upper = np.zeros(6)
+
+    def structure(self):
+        s = np.zeros((6, self.layout.n), bool)
+        mask = self.system.support_mask
+        s[:, :self.layout.nv] = mask[self.contact.a.joint_id] | mask[self.contact.b.joint_id]
+        s[:, self.layout.location(self.contact.id)] = True
+        return s
+
+    def calc(self, kin, x):
+        a, b = self.contact.a, self.contact.b
+        loc = x[self.layout.location(self.contact.id)]
+        placement_a, placement_b = kin.frame(a.frame_id), kin.frame(b.frame_id)
+        r_a, r_b = placement_a.rotation, placement_b.rotation
+        d = placement_a.translation - placement_b.translation
+        omega_a, omega_b = kin.angular_jacobian(a.joint_id), kin.angular_jacobian(b.joint_id)
+        values = np.empty(6)
+        jac = np.zeros((6, self.layout.n))
+        values[:3] = r_b.T @ d - np.array([loc[0], loc[1], 0.0])
+        jac[:3, :self.layout.nv] = r_b.T @ (
+            kin.point_jacobian(a.joint_id, placement_a.translation)
+            - kin.point_jacobian(b.joint_id, placement_b.translation)
+            + skew(d) @ omega_b)
+        loc_cols = self.layout.location(self.contact.id).start
+        jac[0, loc_cols] = -1.0
+        jac[1, loc_cols + 1] = -1.0
+        target = rot_z(loc[2]) @ FLIP_X
+        error = target.T @ r_b.T @ r_a
+        values[3:] = pin.log3(error)
+        jlog = pin.Jlog3(error)
+        jac[3:, :self.layout.nv] = jlog @ r_a.T @ (omega_a - omega_b)
+        jac[3:, loc_cols + 2] = -jlog @ error.T @ target.T @ np.array([0.0, 0.0, 1.0])
+        return values, jac
+
+
+class PatchInside:
+    """A's four corners lie inside B's rectangle (8 inequalities on the location)."""
+
+    def __init__(self, system, contact, layout):
+        self.contact, self.layout = contact, layout
+        self.size = 8
+        hb = contact.b.half_extents
+        self.upper = np.tile(hb, 4)
+        self.lower = -self.upper
+        self.corners = corners_local(contact.a)[:, :2]
+
+    def structure(self):
+        s = np.zeros((8, self.layout.n), bool)
+        s[:, self.layout.location(self.contact.id)] = True
+        return s
+
+    def calc(self, kin, x):
+        loc_slice = self.layout.location(self.contact.id)
+        px, py, theta = x[loc_slice]
+        c, s = np.cos(theta), np.sin(theta)
+        a, b = self.corners[:, 0], self.corners[:, 1]
+        values = np.empty(8)
+        values[0::2] = px + a * c + b * s
+        values[1::2] = py + a * s - b * c
+        jac = np.zeros((8, self.layout.n))
+        start = loc_slice.start
+        jac[0::2, start] = 1.0
+        jac[1::2, start + 1] = 1.0
+        jac[0::2, start + 2] = -a * s + b * c
+        jac[1::2, start + 2] = a * c + b * s
+        return values, jac
+
+
+class FrictionCones:
+    """Each corner force in the (adhesive) cone around A's normal: mu (f_n + a) >= |f_t|."""
+
+    def __init__(self, system, contact, layout):
+        self.contact, self.layout, self.system = contact, layout, system
+        self.size = 4
+        self.lower = np.zeros(4)
+        self.upper = np.full(4, INF)
+        self.adhesion_per_point = contact.adhesion / 4.0
+
+    def structure(self):
+        s = np.zeros((4, self.layout.n), bool)
+        s[:, :self.layout.nv] = self.system.support_mask[self.contact.a.joint_id]
+        for k in range(4):
+            s[k, self.layout.force(self.contact.id, k)] = True
+        return s
+
+    def calc(self, kin, x):
+        mu, a = self.contact.mu, self.adhesion_per_point
+        normal = kin.frame(self.contact.a.frame_id).rotation[:, 2]
+        dnormal = -skew(normal) @ kin.angular_jacobian(self.contact.a.joint_id)
+        values = np.empty(4)
+        jac = np.zeros((4, self.layout.n))
+        for k in range(4):
+            cols = self.layout.force(self.contact.id, k)
+            f = x[cols]
+            fn = normal @ f
+            tangential = f - fn * normal
+            s = np.sqrt(tangential @ tangential + CONE_SMOOTHING ** 2)
+            values[k] = mu * (fn + a) - s + CONE_SMOOTHING
+            jac[k, cols] = mu * normal - tangential / s
+            jac[k, :self.layout.nv] = (mu * f + fn * f / s) @ dnormal
+        return values, jac
+
+
+class StaticTorques:
+    """tau = G(q) - sum J^T f_received: zero on unactuated dofs, within effort on the others."""
+
+    def __init__(self, system, contacts, layout):
+        self.system, self.contacts, self.layout = system, contacts, layout
+        nv = system.model.nv
+        self.size = nv
+        self.lower = np.zeros(nv)
+        self.upper = np.zeros(nv)
+        act = system.actuated_dofs
+        self.lower[act] = -system.effort[act]
+        self.upper[act] = system.effort[act]
+        # ancestor[i, j]: dof j moves the joint that owns dof i
+        joint_of_dof = np.zeros(nv, int)
+        for joint_id in range(1, system.model.njoints):
+            joint = system.model.joints[joint_id]
+            joint_of_dof[joint.idx_v:joint.idx_v + joint.nv] = joint_id
+        self.ancestor = system.support_mask[joint_of_dof]
+
+    def structure(self):
+        s = np.zeros((self.size, self.layout.n), bool)
+        s[:, :self.layout.nv] = True
+        mask = self.system.support_mask
+        for contact in self.contacts:
+            rows = mask[contact.a.joint_id] | mask[contact.b.joint_id]
+            s[np.ix_(rows, np.arange(self.layout.forces(contact.id).start,
+                                     self.layout.forces(contact.id).stop))] = True
+        return s
+
+    def calc(self, kin, x):
+        nv = self.layout.nv
+        values = kin.gravity_torque.copy()
+        jac = np.zeros((self.size, self.layout.n))
+        jac[:, :nv] = kin.gravity_torque_dq
+        lin, ang = kin.columns[:3].T, kin.columns[3:].T     # nv x 3: world twist of each dof
+        mask = self.system.support_mask
+        for contact in self.contacts:
+            bodies = [(j, s) for j, s in ((contact.a.joint_id, 1.0), (contact.b.joint_id, -1.0)) if j]
+            if not bodies:
+                continue  # environment against environment: no dofs
+            wrench = np.zeros(6)                              # sum of (f, p x f), A's side
+            for k, point in enumerate(contact_points(kin, contact)):
+                cols = self.layout.force(contact.id, k)
+                force = x[cols]
+                wrench += np.concatenate([force, np.cross(point, force)])
+                point_columns = lin + ang @ skew(point)          # velocity of the point per dof
+                dpoint = kin.point_jacobian(contact.a.joint_id, point)
+                for joint_id, sign in bodies:
+                    rows = mask[joint_id]
+                    values[rows] += sign * (point_columns[rows] @ force)
+                    jac[rows, cols] += sign * point_columns[rows]
+                    # the application point moves with A
+                    jac[rows, :nv] += sign * (ang[rows] @ skew(force).T) @ dpoint
+            for joint_id, sign in bodies:
+                rows = mask[joint_id]
+                jac[rows, :nv] += sign * self._twist_turn(lin, ang, wrench)[rows]
+        return values, jac
+
+    def _twist_turn(self, lin, ang, wrench):
+        """[i, j] = d(S_i . W)/dv_j = (S_j x S_i) . W, where dof j moves dof i's joint."""
+        force, torque = wrench[:3], wrench[3:]
+        x_lin = -ang @ skew(force)                           # -(w_j x f), row j
+        x_ang = -lin @ skew(force) - ang @ skew(torque)      # -(v_j x f) - (w_j x n), row j
+        return (lin @ x_lin.T + ang @ x_ang.T) * self.ancestor
+
+
+class CollisionMargins:
+    """Signed distance (coal) of each geometry pair at least the margin."""
+
+    def __init__(self, system, pairs, margin, layout):
+        self.system, self.pairs, self.layout = system, pairs, layout
+        self.size = len(pairs)
+        self.lower = np.full(self.size, margin)
+        self.upper = np.full(self.size, INF)
+        geometries = system.geometries
+        self.first = np.array([i for i, _ in pairs], int)
+        self.second = np.array([k for _, k in pairs], int)
+        self.mask_first = system.support_mask[[geometries[i].joint_id for i in self.first]] \
+            if pairs else np.zeros((0, layout.nv), bool)
+        self.mask_second = system.support_mask[[geometries[k].joint_id for k in self.second]] \
+            if pairs else np.zeros((0, layout.nv), bool)
+        self.distances = PairDistances(system)
+
+    def structure(self):
+        s = np.zeros((self.size, self.layout.n), bool)
+        s[:, :self.layout.nv] = self.mask_first | self.mask_second
+        return s
+
+    def calc(self, kin, x):
+        jac = np.zeros((self.size, self.layout.n))
+        if not self.size:
+            return np.zeros(0), jac
+        values, p1, p2, normals = self.distances.compute(kin, self.pairs)
+        # d(distance)/dv = n . (v(p2) - v(p1)); n . v(p) = n . S_lin + (p x n) . S_ang per dof
+        lin, ang = kin.columns[:3], kin.columns[3:]
+        along = normals @ lin
+        jac[:, :self.layout.nv] = ((along + np.cross(p2, normals) @ ang) * self.mask_second
+                                   - (along + np.cross(p1, normals) @ ang) * self.mask_first)
+        return values, jac
+
+
+class PairDistances:
+    """coal distances of geometry pairs at one configuration (placements computed once)."""
+
+    def __init__(self, system):
+        self.system = system
+        self.request = coal.DistanceRequest()
+        self.request.enable_signed_distance = True
+        self.result = coal.DistanceResult()
+
+    def compute(self, kin, pairs):
+        geometries = self.system.geometries
+        transforms = {}
+        count = len(pairs)
+        values, p1, p2, normals = np.empty(count), np.empty((count, 3)), np.empty((count, 3)), \
+            np.empty((count, 3))
+        result = self.result
+        for row, (i, k) in enumerate(pairs):
+            for g in (i, k):
+                if g not in transforms:
+                    transforms[g] = geometry_transform(kin, geometries[g])
+            result.clear()
+            values[row] = coal.distance(geometries[i].shape, transforms[i], geometries[k].shape,
+                                        transforms[k], self.request, result)
+            p1[row] = result.getNearestPoint1()
+            p2[row] = result.getNearestPoint2()
+            normals[row] = result.normal
+        return values, p1, p2, normals
+
+
+def geometry_transform(kin, item) -> coal.Transform3s:
+    placement = kin.joint_placements[item.joint_id] * item.placement
+    return coal.Transform3s(placement.rotation, placement.translation)
+
+
+def pair_distance(system, kin, i, k, request, result):
+    """Signed distance, witness points and normal (from the first to the second) of a pair."""
+    g1, g2 = system.geometries[i], system.geometries[k]
+    result.clear()
+    distance = coal.distance(g1.shape, geometry_transform(kin, g1),
+                             g2.shape, geometry_transform(kin, g2), request, result)
+    p1, p2 = np.array(result.getNearestPoint1()), np.array(result.getNearestPoint2())
+    normal = np.array(result.normal)
+    return float(distance), p1, p2, normal

@@ -1,0 +1,243 @@
+"""PostureGenerator: one request in, one verified posture result out."""
+import time
+
+import coal
+import cyipopt
+import numpy as np
+import pinocchio as pin
+
+from . import errors
+from .constraints import Layout, pair_distance
+from .errors import RequestError
+from .kinematics import Kinematics
+from .nlp import PostureNLP
+from .result import build_result
+from .spatial import FLIP_X, pose_to_se3, rot_z
+from .system import FLOATING_KINDS, clip_to_limits, set_joints
+
+DEFAULT_OPTIONS = {"max_iterations": 300, "time_limit_s": 10.0, "tolerance": 1e-6,
+                   "collision_margin": None}
+ACTIVATION_DISTANCE = 0.3
+MAX_COLLISION_ROUNDS = 4
+FEASIBILITY_TOLERANCE = 1e-5
+
+IPOPT_SOLVED = (0, 1)
+IPOPT_INFEASIBLE = (2, 3, 4, -2)
+IPOPT_ITERATIONS = (-1,)
+IPOPT_TIME = (-4, -5)
+IPOPT_USER_STOP = 5  # our intermediate callback stops at the wall-clock deadline
+
+
+class PostureGenerator:
+    """Solves postures of one System; the System (models, geometry) is built once and reused."""
+
+    def __init__(self, system):
+        self.system = system
+        self._request = coal.DistanceRequest()
+        self._request.enable_signed_distance = True
+        self._result = coal.DistanceResult()
+
+    def solve(self, request: dict) -> dict:
+        system = self.system
+        contact_ids = list(request.get("contacts", []))
+        system.check_posture(contact_ids, "contacts")
+        contacts = [system.contacts[c] for c in contact_ids]
+        options = {**DEFAULT_OPTIONS, **request.get("options", {})}
+        margin = options["collision_margin"]
+        margin = system.margin if margin is None else float(margin)
+        fixed = self._fixed_locations(request.get("fixed_locations", {}), contact_ids)
+        q_ref = self._initial_configuration(request.get("initial_guess", {}))
+        goal = self._goal(request.get("goal", system.scenario.get("goal")))
+        weights = {**system.scenario.get("weights", {}), **request.get("weights", {})}
+
+        started = time.perf_counter()
+        candidates = system.collision_pairs(contacts)
+        q_ref = self._seat_free_entities(q_ref, contacts, fixed)
+        kin0 = Kinematics(system, q_ref, np.zeros(system.model.nv))
+        active = self._near_pairs(kin0, candidates, margin)
+        x = self._initial_point(kin0, contacts, fixed)
+        iterations, status, info = 0, "solver_error", {"status": -199, "status_msg": b""}
+        for _ in range(MAX_COLLISION_ROUNDS):
+            nlp = PostureNLP(system, contacts, q_ref, fixed, goal, weights, active, margin)
+            remaining = options["time_limit_s"] - (time.perf_counter() - started)
+            if remaining <= 0:
+                status = "time_limit"
+                break
+            x, info = self._run_ipopt(nlp, x, options, remaining)
+            iterations += nlp.iterations
+            nlp.max_violation(x)  # evaluate at the returned point before looking at distances
+            status = _status_of(info["status"])
+            if status != "solved":
+                break
+            violated = self._violated_pairs(nlp, candidates, active, margin)
+            if not violated:
+                break
+            active = sorted(set(active) | set(violated) | set(self._near_pairs(nlp.kin, candidates, margin)))
+            x = _recentre(nlp, x)
+            q_ref = nlp.kin.q
+        violation = nlp.max_violation(x)
+        if status == "solved" and (violation > FEASIBILITY_TOLERANCE
+                                   or self._violated_pairs(nlp, candidates, active, margin)):
+            status = "infeasible"
+        solver = {"iterations": int(iterations), "time_s": time.perf_counter() - started,
+                  "max_constraint_violation": violation, "ipopt_status": int(info["status"]),
+                  "ipopt_message": _text(info["status_msg"]),
+                  "collision_pairs_checked": len(candidates),
+                  "collision_pairs_constrained": len(active)}
+        return build_result(system, request, nlp, x, status, solver, goal, margin)
+
+    # --- request parts -------------------------------------------------------------------------
+    def _fixed_locations(self, fixed, contact_ids):
+        values = {}
+        for contact_id, location in fixed.items():
+            if contact_id not in contact_ids:
+                raise RequestError(errors.UNKNOWN_CONTACT, f"fixed_locations/{contact_id}",
+                                   f"contact {contact_id!r} is not in the requested contacts")
+            values[contact_id] = np.array([location["x"], location["y"], location["theta"]], float)
+        return values
+
+    def _initial_configuration(self, guess):
+        system = self.system
+        q = system.q_default.copy()
+        for name, spec in guess.items():
+            if name not in system.entities:
+                raise RequestError(errors.UNKNOWN_ENTITY, f"initial_guess/{name}",
+                                   f"unknown entity {name!r} (known: {', '.join(system.entities)})")
+            entity = system.entities[name]
+            set_joints(system, q, name, spec.get("joints", {}) or {}, f"initial_guess/{name}/joints")
+            if entity.root_joint_id and spec.get("base"):
+                idx = system.model.joints[entity.root_joint_id].idx_q
+                q[idx:idx + 7] = pin.SE3ToXYZQUAT(pose_to_se3(spec["base"]))
+        return clip_to_limits(system.model, q)
+
+    def _goal(self, goal):
+        if not goal:
+            return None
+        name = goal.get("object")
+        entity = self.system.entities.get(name)
+        if entity is None:
+            raise RequestError(errors.UNKNOWN_ENTITY, "goal/object", f"unknown entity {name!r}")
+        if entity.kind not in FLOATING_KINDS:
+            raise RequestError(errors.UNKNOWN_ENTITY, "goal/object",
+                               f"entity {name!r} is a {entity.kind}: only objects and floating robots move")
+        return entity.root_joint_id, np.asarray(goal["position"], float)
+
+    # --- numerics ------------------------------------------------------------------------------
+    def _initial_point(self, kin, contacts, fixed):
+        system = self.system
+        layout = Layout(system.model.nv, contacts)
+        x = np.zeros(layout.n)
+        carried = sum(e.mass for e in system.entities.values() if e.root_joint_id)
+        weight = carried * np.linalg.norm(system.model.gravity.linear)
+        for contact in contacts:
+            x[layout.location(contact.id)] = fixed.get(contact.id, _guess_location(kin, contact))
+            normal = kin.frame(contact.a.frame_id).rotation[:, 2]
+            share = weight / (4.0 * max(len(contacts), 1))
+            for k in range(4):
+                x[layout.force(contact.id, k)] = share * normal
+        return x
+
+    def _seat_free_entities(self, q, contacts, fixed):
+        """Warm start: put each free body (object, floating robot) on its first contact.
+
+        The contact relation T_B^-1 T_A = L(x, y, theta) is solved for the free body's base, so
+        the solver starts with that contact closed instead of a body floating beside the hand.
+        """
+        system = self.system
+        seated = set()
+        for contact in contacts:
+            free = [s for s in (contact.a, contact.b)
+                    if system.entities[s.entity].root_joint_id and s.entity not in seated]
+            other = [s for s in (contact.a, contact.b) if s not in free]
+            if len(free) != 1 or not other or system.entities[other[0].entity].root_joint_id \
+                    and other[0].entity not in seated:
+                continue
+            kin = Kinematics(system, q, np.zeros(system.model.nv))
+            location = fixed.get(contact.id, _guess_location(kin, contact))
+            relation = pin.SE3(rot_z(location[2]) @ FLIP_X, np.array([location[0], location[1], 0.0]))
+            moving = free[0]
+            if moving is contact.b:
+                target = kin.frame(contact.a.frame_id) * relation.inverse()
+            else:
+                target = kin.frame(contact.b.frame_id) * relation
+            entity = system.entities[moving.entity]
+            base = kin.joint_placements[entity.root_joint_id]
+            surface_in_base = base.actInv(kin.frame(moving.frame_id))
+            idx = system.model.joints[entity.root_joint_id].idx_q
+            q = q.copy()
+            q[idx:idx + 7] = pin.SE3ToXYZQUAT(target * surface_in_base.inverse())
+            seated.add(moving.entity)
+        return q
+
+    def _near_pairs(self, kin, candidates, margin):
+        near = []
+        for pair in candidates:
+            distance = pair_distance(self.system, kin, *pair, self._request, self._result)[0]
+            if distance < margin + ACTIVATION_DISTANCE:
+                near.append(pair)
+        return near
+
+    def _violated_pairs(self, nlp, candidates, active, margin):
+        active = set(active)
+        return [p for p in candidates if p not in active and pair_distance(
+            self.system, nlp.kin, *p, self._request, self._result)[0] < margin - 1e-7]
+
+    def _run_ipopt(self, nlp, x0, options, time_limit):
+        problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,
+                                  cl=nlp.cl, cu=nlp.cu)
+        problem.add_option("print_level", int(options.get("print_level", 0)))
+        problem.add_option("sb", "yes")
+        problem.add_option("hessian_approximation", "limited-memory")
+        problem.add_option("max_iter", int(options["max_iterations"]))
+        problem.add_option("max_cpu_time", float(time_limit))
+        nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
+        problem.add_option("tol", float(options["tolerance"]))
+        problem.add_option("constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
+        # Quasi-Newton steps rarely drive the dual infeasibility below ~1e-3 on these problems;
+        # stop instead once the point is feasible and the objective has stopped moving.
+        problem.add_option("acceptable_tol", 1e-1)
+        problem.add_option("acceptable_obj_change_tol", 1e-2)
+        problem.add_option("acceptable_constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
+        problem.add_option("acceptable_iter", 3)
+        problem.add_option("mu_strategy", "monotone")
+        problem.add_option("fixed_variable_treatment", "make_parameter")
+        problem.add_option("bound_push", 1e-6)
+        problem.add_option("bound_frac", 1e-6)
+        obj_scale, x_scale, g_scale = nlp.scaling()
+        problem.set_problem_scaling(obj_scale, x_scale, g_scale)
+        problem.add_option("nlp_scaling_method", "user-scaling")
+        x0 = np.clip(x0, nlp.lb, nlp.ub)
+        x, info = problem.solve(x0)
+        return np.asarray(x), info
+
+
+def _guess_location(kin, contact):
+    """The location that matches how the two surfaces sit at the initial configuration."""
+    relative = kin.frame(contact.b.frame_id).actInv(kin.frame(contact.a.frame_id))
+    room = np.maximum(contact.b.half_extents - contact.a.half_extents, 0.0)
+    xy = np.clip(relative.translation[:2], -room, room)
+    x_axis = relative.rotation[:, 0]
+    return np.array([xy[0], xy[1], np.arctan2(x_axis[1], x_axis[0])])
+
+
+def _recentre(nlp, x):
+    """Re-express x around the solution's configuration (q_ref := q, dq := 0)."""
+    x = x.copy()
+    x[:nlp.layout.nv] = 0.0
+    return x
+
+
+def _status_of(code: int) -> str:
+    if code in IPOPT_SOLVED:
+        return "solved"
+    if code in IPOPT_INFEASIBLE:
+        return "infeasible"
+    if code in IPOPT_ITERATIONS:
+        return "iteration_limit"
+    if code in IPOPT_TIME or code == IPOPT_USER_STOP:
+        return "time_limit"
+    return "solver_error"
+
+
+def _text(message) -> str:
+    return message.decode() if isinstance(message, bytes) else str(message)

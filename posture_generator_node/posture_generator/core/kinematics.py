@@ -1,0 +1,38 @@
+"""Kinematics of one NLP point, computed once and shared by every constraint and the cost.
+
+Derivatives are taken with respect to the tangent increment v of the configuration
+(q = integrate(q_ref, v)); `dq_dx` maps them to the NLP's variables.
+"""
+import numpy as np
+import pinocchio as pin
+
+from .spatial import skew
+
+
+class Kinematics:
+    def __init__(self, system, q_ref: np.ndarray, dq: np.ndarray):
+        model, data = system.model, system.data
+        self.system = system
+        self.q = pin.integrate(model, q_ref, dq)
+        self.dq_dx = pin.dIntegrate(model, q_ref, dq, pin.ArgumentPosition.ARG1)
+        pin.computeJointJacobians(model, data, self.q)
+        pin.updateFramePlacements(model, data)
+        # World-frame joint twists, one column per dof (linear rows first, as in pinocchio).
+        self.columns = data.J.copy()
+        self.gravity_torque = pin.computeGeneralizedGravity(model, data, self.q).copy()
+        self.gravity_torque_dq = pin.computeGeneralizedGravityDerivatives(model, data, self.q).copy()
+        self.joint_placements = [data.oMi[i].copy() for i in range(model.njoints)]
+        self.frame_placements = data.oMf
+
+    def frame(self, frame_id: int) -> pin.SE3:
+        return self.frame_placements[frame_id]
+
+    def point_jacobian(self, joint_id: int, point: np.ndarray) -> np.ndarray:
+        """d(point)/dv for a point moving with the body of `joint_id` (3 x nv)."""
+        mask = self.system.support_mask[joint_id]
+        jac = self.columns[:3] - skew(point) @ self.columns[3:]
+        return jac * mask
+
+    def angular_jacobian(self, joint_id: int) -> np.ndarray:
+        """World angular velocity of the body of `joint_id` per dof (3 x nv)."""
+        return self.columns[3:] * self.system.support_mask[joint_id]

@@ -1,0 +1,181 @@
+"""The posture NLP in Ipopt's TNLP shape: sizes, bounds, fixed sparsity, f, grad f, g, Jacobian.
+
+Kinematics, Jacobians and distances are computed once per x and shared by every callback.
+"""
+import time
+
+import numpy as np
+
+from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Layout, PatchInside,
+                          StaticTorques)
+from .kinematics import Kinematics
+
+
+class PostureNLP:
+    def __init__(self, system, contacts, q_ref, fixed_locations, goal, weights, collision_pairs,
+                 margin):
+        self.system, self.contacts, self.q_ref = system, contacts, q_ref
+        self.layout = Layout(system.model.nv, contacts)
+        self.goal = goal
+        self.w_object = float(weights.get("object_distance", 1.0))
+        self.w_torque = float(weights.get("torque", 1e-4))
+        # A small pull towards the initial guess: the thesis's objective leaves whole families of
+        # configurations equally good (redundant arms), and Ipopt's quasi-Newton steps crawl
+        # along such flat valleys. The pull makes the optimum unique and keeps the warm start.
+        self.w_regularization = float(weights.get("regularization", 1e-3))
+        self.blocks = []
+        for contact in contacts:
+            self.blocks += [ContactPose(system, contact, self.layout),
+                            PatchInside(system, contact, self.layout),
+                            FrictionCones(system, contact, self.layout)]
+        self.torques = StaticTorques(system, contacts, self.layout)
+        self.collisions = CollisionMargins(system, collision_pairs, margin, self.layout)
+        self.blocks += [self.torques, self.collisions]
+        self.structure = np.vstack([b.structure() for b in self.blocks])
+        self.rows, self.cols = np.nonzero(self.structure)
+        self.cl = np.concatenate([b.lower for b in self.blocks])
+        self.cu = np.concatenate([b.upper for b in self.blocks])
+        self.lb, self.ub = self._variable_bounds(fixed_locations)
+        self.regularized_dofs = np.ones(self.layout.nv)
+        self.regularized_dofs[system.unactuated_dofs] = 0.0
+        self.force_columns = np.concatenate(
+            [np.arange(self.layout.forces(c.id).start, self.layout.forces(c.id).stop) for c in contacts]
+        ).astype(int) if contacts else np.zeros(0, int)
+        self.force_unit = self._force_unit()
+        self._cached_x = None
+        self.iterations = 0
+        self.deadline = float("inf")
+
+    @property
+    def n(self):
+        return self.layout.n
+
+    @property
+    def m(self):
+        return len(self.cl)
+
+    def _variable_bounds(self, fixed_locations):
+        model = self.system.model
+        lb, ub = np.full(self.n, -INF), np.full(self.n, INF)
+        for joint_id in range(1, model.njoints):
+            joint = model.joints[joint_id]
+            if joint.nq == 1 and joint.nv == 1:  # revolute/prismatic: q = q_ref + dq
+                lo, hi = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
+                ref = self.q_ref[joint.idx_q]
+                lb[joint.idx_v] = max(lo - ref, -INF)
+                ub[joint.idx_v] = min(hi - ref, INF)
+        for contact_id, location in fixed_locations.items():
+            cols = self.layout.location(contact_id)
+            lb[cols] = ub[cols] = location
+        return lb, ub
+
+    # --- evaluation, once per x ----------------------------------------------------------------
+    def _evaluate(self, x):
+        if self._cached_x is not None and np.array_equal(x, self._cached_x):
+            return
+        x = np.array(x, dtype=float)
+        nv = self.layout.nv
+        kin = Kinematics(self.system, self.q_ref, x[:nv])
+        values, jacs = [], []
+        for block in self.blocks:
+            v, j = block.calc(kin, x)
+            values.append(v)
+            jacs.append(j)
+        self.g = np.concatenate(values)
+        jac = np.vstack(jacs)
+        jac[:, :nv] = jac[:, :nv] @ kin.dq_dx
+        self.jac_values = jac[self.rows, self.cols]
+        self.torque = values[-2]
+        self.torque_jac = jacs[-2]
+        self.torque_jac[:, :nv] = self.torque_jac[:, :nv] @ kin.dq_dx
+        self.f, self.grad = self._objective(kin, x)
+        self.kin = kin
+        self._cached_x = x
+
+    def _objective(self, kin, x):
+        grad = np.zeros(self.n)
+        act = self.system.actuated_dofs
+        torque_term = float(self.torque[act] @ self.torque[act])
+        grad += 2.0 * self.w_torque * self.torque[act] @ self.torque_jac[act]
+        distance_term = 0.0
+        if self.goal is not None:
+            joint_id, target = self.goal
+            position = kin.joint_placements[joint_id].translation
+            error = position - target
+            distance_term = float(error @ error)
+            grad[:self.layout.nv] += 2.0 * self.w_object * error @ (
+                kin.point_jacobian(joint_id, position) @ kin.dq_dx)
+        # Regularisation: joint motion (robots only; the free bodies move as they must) and the
+        # contact forces in units of their share of the carried weight, so that the internal
+        # forces of a patch, which no other term sees, have a unique value.
+        dq = x[:self.layout.nv] * self.regularized_dofs
+        forces = x[self.force_columns] / self.force_unit
+        regularization_term = float(dq @ dq + forces @ forces)
+        grad[:self.layout.nv] += 2.0 * self.w_regularization * dq
+        grad[self.force_columns] += 2.0 * self.w_regularization * forces / self.force_unit
+        self.terms = {"object_distance": distance_term, "torque": torque_term,
+                      "regularization": regularization_term}
+        return (self.w_object * distance_term + self.w_torque * torque_term
+                + self.w_regularization * regularization_term), grad
+
+    # --- cyipopt callbacks ---------------------------------------------------------------------
+    def objective(self, x):
+        self._evaluate(x)
+        return self.f
+
+    def gradient(self, x):
+        self._evaluate(x)
+        return self.grad
+
+    def constraints(self, x):
+        self._evaluate(x)
+        return self.g
+
+    def jacobianstructure(self):
+        return self.rows, self.cols
+
+    def jacobian(self, x):
+        self._evaluate(x)
+        return self.jac_values
+
+    def intermediate(self, alg_mod, iter_count, *args):
+        self.iterations = iter_count
+        return time.perf_counter() < self.deadline
+
+    def _force_unit(self):
+        """The force one contact point carries if all points share the carried weight."""
+        carried = sum(e.mass for e in self.system.entities.values() if e.root_joint_id)
+        weight = max(carried * np.linalg.norm(self.system.model.gravity.linear), 1.0)
+        return weight / (4.0 * max(len(self.contacts), 1))
+
+    def scaling(self):
+        """Units that make every variable and constraint of order one for Ipopt.
+
+        Forces are scaled by the weight each contact point would carry, torques by the weight of
+        the carried bodies times a metre (unactuated rows) or by the joint's effort limit.
+        """
+        system = self.system
+        force_unit = self.force_unit
+        weight = force_unit * 4.0 * max(len(self.contacts), 1)
+        x_scale = np.ones(self.n)
+        for contact in self.contacts:
+            x_scale[self.layout.forces(contact.id)] = 1.0 / force_unit
+        g_scale = []
+        for block in self.blocks:
+            if isinstance(block, FrictionCones):
+                g_scale.append(np.full(block.size, 1.0 / force_unit))
+            elif isinstance(block, StaticTorques):
+                unit = np.full(block.size, weight)
+                unit[system.actuated_dofs] = np.maximum(system.effort[system.actuated_dofs], 1.0) / 10.0
+                g_scale.append(1.0 / unit)
+            else:
+                g_scale.append(np.full(block.size, 10.0))
+        return 1.0, x_scale, np.concatenate(g_scale) if g_scale else np.zeros(0)
+
+    # --- checks --------------------------------------------------------------------------------
+    def max_violation(self, x) -> float:
+        """Largest violation of constraints and variable bounds at x, recomputed."""
+        self._evaluate(x)
+        g_violation = np.maximum(self.cl - self.g, 0.0) + np.maximum(self.g - self.cu, 0.0)
+        x_violation = np.maximum(self.lb - x, 0.0) + np.maximum(x - self.ub, 0.0)
+        return float(max(g_violation.max(initial=0.0), x_violation.max(initial=0.0)))

@@ -1,0 +1,345 @@
+"""A scenario turned into one Pinocchio model (all entities) plus surfaces, contacts and geometry.
+
+Every entity becomes a subtree of one combined model: fixed robots and environments are mounted
+on the universe at their base placement, objects and floating robots hang from a free-flyer joint.
+One model means one call computes all static torques, and the free-flyer rows of those torques are
+exactly the static equilibrium of the unactuated bodies. Names are prefixed "<entity>/".
+"""
+from dataclasses import dataclass, field
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from . import errors
+from .errors import RequestError
+from .spatial import pose_to_se3
+
+KINDS = ("fixed_robot", "floating_robot", "object", "environment")
+FLOATING_KINDS = ("floating_robot", "object")
+
+
+@dataclass
+class Entity:
+    name: str
+    kind: str
+    model_label: str
+    base: pin.SE3
+    joint_ids: list = field(default_factory=list)        # joints of the combined model
+    actuated_joints: list = field(default_factory=list)  # (short name, joint id) of 1-dof joints
+    root_joint_id: int = 0                               # free-flyer joint id, 0 if fixed
+    mass: float = 0.0
+
+
+@dataclass
+class Surface:
+    name: str
+    entity: str
+    link: str
+    placement: pin.SE3          # on the link
+    half_extents: np.ndarray
+    mu: float
+    adhesion: float
+    frame_id: int = -1          # operational frame in the combined model
+    joint_id: int = 0           # body that carries it
+
+
+@dataclass
+class Contact:
+    id: str
+    a: Surface
+    b: Surface
+    mu: float
+    adhesion: float
+
+
+@dataclass
+class GeometryItem:
+    entity: str
+    link: str
+    index: int                  # index among the link's collision elements (URDF order)
+    joint_id: int
+    placement: pin.SE3          # in the joint frame
+    shape: object               # coal shape (URDF cylinders become capsules)
+    radius: float               # bounding sphere radius around the placement origin
+
+
+class System:
+    """What does not change between solves of one scenario (Pinocchio's Model side)."""
+
+    def __init__(self, scenario: dict, library):
+        self.scenario = scenario
+        self.name = scenario.get("name", "inline")
+        self.entities: dict[str, Entity] = {}
+        self.model = pin.Model()
+        self.model.name = self.name
+        geometry = pin.GeometryModel()
+        self._entity_of_frame: dict[int, str] = {}
+        for name, spec in scenario["entities"].items():
+            geometry = self._append_entity(name, spec, library, geometry)
+        self.model.gravity = pin.Motion(np.concatenate(
+            [np.asarray(scenario.get("gravity", [0.0, 0.0, -9.81]), float), np.zeros(3)]))
+        self.geometries = self._collision_items(geometry)
+        self.surfaces = {n: self._surface(n, s) for n, s in scenario.get("surfaces", {}).items()}
+        self.contacts = {c: self._contact(c, s) for c, s in scenario.get("contacts", {}).items()}
+        self._check_postures()
+        self.collision = scenario.get("collision", {})
+        self.margin = float(self.collision.get("margin", 0.01))
+        self._exclusions = self._parse_exclusions(self.collision.get("exclude", []))
+        self.q_default = self._default_configuration()
+        self.unactuated_dofs, self.actuated_dofs = self._dof_partition()
+        self.effort = np.asarray(self.model.effortLimit, float)
+        self.data = self.model.createData()
+        self.support_mask = self._support_masks()
+
+    # --- building ------------------------------------------------------------------------------
+    def _append_entity(self, name, spec, library, geometry):
+        kind = spec["kind"]
+        field_name = f"entities/{name}/model"
+        label, xml, base_dir = library.resolve_model(spec["model"], field_name)
+        try:
+            if kind in FLOATING_KINDS:
+                model = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
+            else:
+                model = pin.buildModelFromXML(xml)
+            geom = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.COLLISION,
+                                               package_dirs=[str(base_dir)] if base_dir else [])
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError on bad URDF
+            raise RequestError(errors.INVALID_MODEL, field_name, f"not a valid URDF: {exc}")
+        if kind in ("fixed_robot", "environment") and model.nv and kind == "environment":
+            raise RequestError(errors.INVALID_MODEL, field_name,
+                               "an environment model must have no movable joints")
+        _prefix_names(model, geom, name)
+        base = _pose(spec.get("base"), f"entities/{name}/base")
+        mount = pin.SE3.Identity() if kind in FLOATING_KINDS else base
+        first_new_joint = self.model.njoints
+        first_new_frame = len(self.model.frames)
+        self.model, geometry = pin.appendModel(self.model, model, geometry, geom, 0, mount)
+        entity = Entity(name, kind, label, base,
+                        joint_ids=list(range(first_new_joint, self.model.njoints)),
+                        mass=float(sum(i.mass for i in model.inertias)))
+        for joint_id in entity.joint_ids:
+            joint = self.model.joints[joint_id]
+            short = self.model.names[joint_id].split("/", 1)[1]
+            if joint.shortname() == "JointModelFreeFlyer":
+                entity.root_joint_id = joint_id
+            elif joint.nv == 1:
+                entity.actuated_joints.append((short, joint_id))
+            else:
+                raise RequestError(errors.INVALID_MODEL, field_name,
+                                   f"joint {short!r} of type {joint.shortname()} is not supported")
+        for frame_id in range(first_new_frame, len(self.model.frames)):
+            self._entity_of_frame[frame_id] = name
+        self.entities[name] = entity
+        return geometry
+
+    def _collision_items(self, geometry) -> list[GeometryItem]:
+        items, per_link = [], {}
+        for geom in geometry.geometryObjects:
+            frame = self.model.frames[geom.parentFrame]
+            entity, link = frame.name.split("/", 1)
+            index = per_link.setdefault(frame.name, 0)
+            per_link[frame.name] += 1
+            shape = _as_collision_shape(geom.geometry, f"entities/{entity}/model")
+            items.append(GeometryItem(entity, link, index, geom.parentJoint, geom.placement,
+                                      shape, _bounding_radius(shape)))
+        return items
+
+    def _surface(self, name, spec) -> Surface:
+        where = f"surfaces/{name}"
+        entity = spec["entity"]
+        if entity not in self.entities:
+            raise RequestError(errors.UNKNOWN_ENTITY, f"{where}/entity",
+                               f"unknown entity {entity!r} (known: {', '.join(self.entities)})")
+        link_frame = f"{entity}/{spec['link']}"
+        if not self.model.existFrame(link_frame, pin.FrameType.BODY):
+            raise RequestError(errors.UNKNOWN_LINK, f"{where}/link",
+                               f"entity {entity!r} has no link {spec['link']!r}")
+        link = self.model.frames[self.model.getFrameId(link_frame, pin.FrameType.BODY)]
+        placement = _pose(spec.get("placement"), f"{where}/placement")
+        half = np.asarray(spec["half_extents"], float)
+        if half.shape != (2,) or np.any(half <= 0):
+            raise RequestError(errors.SCHEMA_VIOLATION, f"{where}/half_extents",
+                               "must be two positive numbers")
+        surface = Surface(name, entity, spec["link"], placement, half, float(spec.get("mu", 0.5)),
+                          float(spec.get("adhesion", 0.0)))
+        surface.joint_id = link.parentJoint
+        surface.frame_id = self.model.addFrame(pin.Frame(
+            f"{entity}/surface/{name}", link.parentJoint, self.model.getFrameId(link_frame),
+            link.placement * placement, pin.FrameType.OP_FRAME))
+        return surface
+
+    def _contact(self, contact_id, spec) -> Contact:
+        names = spec["surfaces"]
+        for index, name in enumerate(names):
+            if name not in self.surfaces:
+                raise RequestError(errors.UNKNOWN_SURFACE, f"contacts/{contact_id}/surfaces/{index}",
+                                   f"unknown surface {name!r}")
+        a, b = self.surfaces[names[0]], self.surfaces[names[1]]
+        if a.joint_id == b.joint_id and a.entity == b.entity:
+            raise RequestError(errors.INVALID_SCENARIO, f"contacts/{contact_id}",
+                               "both surfaces are on the same rigid body")
+        mu = float(spec.get("mu", min(a.mu, b.mu)))
+        return Contact(contact_id, a, b, mu, a.adhesion)
+
+    def _check_postures(self):
+        for key in ("initial_posture", "final_posture"):
+            for index, contact_id in enumerate(self.scenario.get(key, [])):
+                if contact_id not in self.contacts:
+                    raise RequestError(errors.UNKNOWN_CONTACT, f"{key}/{index}",
+                                       f"unknown contact {contact_id!r}")
+            self.check_posture(self.scenario.get(key, []), key)
+
+    def check_posture(self, contact_ids, field_name="contacts"):
+        """A posture uses each surface at most once and names known contacts."""
+        used = {}
+        for index, contact_id in enumerate(contact_ids):
+            if contact_id not in self.contacts:
+                raise RequestError(errors.UNKNOWN_CONTACT, f"{field_name}/{index}",
+                                   f"unknown contact {contact_id!r} (known: {', '.join(self.contacts)})")
+            for surface in (self.contacts[contact_id].a.name, self.contacts[contact_id].b.name):
+                if surface in used:
+                    raise RequestError(errors.SURFACE_REUSED, f"{field_name}/{index}",
+                                       f"surface {surface!r} is used by both {used[surface]} and {contact_id}")
+                used[surface] = contact_id
+
+    def _parse_exclusions(self, pairs):
+        excluded = set()
+        for index, pair in enumerate(pairs):
+            keys = []
+            for item in pair:
+                entity, _, link = str(item).partition("/")
+                if entity not in self.entities:
+                    raise RequestError(errors.UNKNOWN_ENTITY, f"collision/exclude/{index}",
+                                       f"unknown entity in {item!r}")
+                keys.append((entity, link))
+            excluded.add(frozenset(keys))
+        return excluded
+
+    def _default_configuration(self) -> np.ndarray:
+        q = pin.neutral(self.model)
+        for name, spec in self.scenario["entities"].items():
+            entity = self.entities[name]
+            if entity.root_joint_id:
+                idx = self.model.joints[entity.root_joint_id].idx_q
+                q[idx:idx + 7] = pin.SE3ToXYZQUAT(entity.base)
+            initial = spec.get("initial_joints", {}) or {}
+            set_joints(self, q, name, initial, f"entities/{name}/initial_joints")
+        return clip_to_limits(self.model, q)
+
+    def _dof_partition(self):
+        unactuated, actuated = [], []
+        for entity in self.entities.values():
+            if entity.root_joint_id:
+                idx = self.model.joints[entity.root_joint_id].idx_v
+                unactuated.extend(range(idx, idx + 6))
+            actuated.extend(self.model.joints[j].idx_v for _, j in entity.actuated_joints)
+        return np.array(unactuated, int), np.array(actuated, int)
+
+    def _support_masks(self) -> np.ndarray:
+        """support_mask[j, k] is True when dof k moves joint j (k is on j's path to the root)."""
+        mask = np.zeros((self.model.njoints, self.model.nv), bool)
+        for joint_id in range(1, self.model.njoints):
+            for ancestor in self.model.supports[joint_id]:
+                if ancestor == 0:
+                    continue
+                joint = self.model.joints[ancestor]
+                mask[joint_id, joint.idx_v:joint.idx_v + joint.nv] = True
+        return mask
+
+    # --- queries -------------------------------------------------------------------------------
+    def entity_of_frame(self, frame_id: int) -> str:
+        return self._entity_of_frame.get(frame_id, "")
+
+    def collision_pairs(self, contacts: list[Contact]) -> list[tuple[int, int]]:
+        """Pairs of geometry items that must keep the margin in a posture with these contacts."""
+        touching = set()
+        for contact in contacts:
+            touching.add(frozenset([_body_key(contact.a), _body_key(contact.b)]))
+        pairs = []
+        for i, gi in enumerate(self.geometries):
+            for k in range(i + 1, len(self.geometries)):
+                gk = self.geometries[k]
+                if gi.joint_id == gk.joint_id or (gi.joint_id == 0 and gk.joint_id == 0):
+                    continue
+                if gi.entity == gk.entity and self._joint_distance(gi.joint_id, gk.joint_id) <= 1:
+                    continue
+                if frozenset([(gi.entity, gi.link), (gk.entity, gk.link)]) in self._exclusions:
+                    continue
+                if frozenset([_item_key(gi), _item_key(gk)]) in touching:
+                    continue
+                pairs.append((i, k))
+        return pairs
+
+    def _joint_distance(self, j1: int, j2: int) -> int:
+        """Number of movable joints between two bodies of one entity (0 = same body)."""
+        s1, s2 = list(self.model.supports[j1]), list(self.model.supports[j2])
+        common = len([a for a, b in zip(s1, s2) if a == b])
+        return (len(s1) - common) + (len(s2) - common)
+
+
+def _body_key(surface: Surface):
+    """A rigid body: its carrying joint, or for universe-fixed links the entity's fixed part."""
+    return (surface.entity, 0) if surface.joint_id == 0 else ("", surface.joint_id)
+
+
+def _item_key(item: GeometryItem):
+    return (item.entity, 0) if item.joint_id == 0 else ("", item.joint_id)
+
+
+def set_joints(system, q, entity_name, values: dict, field_name: str):
+    entity = system.entities[entity_name]
+    names = {short: j for short, j in entity.actuated_joints}
+    for joint_name, value in values.items():
+        if joint_name not in names:
+            raise RequestError(errors.UNKNOWN_JOINT, f"{field_name}/{joint_name}",
+                               f"entity {entity_name!r} has no actuated joint {joint_name!r}")
+        q[system.model.joints[names[joint_name]].idx_q] = float(value)
+
+
+def clip_to_limits(model, q):
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    finite = (np.abs(lower) < 1e10) & (np.abs(upper) < 1e10)
+    q = q.copy()
+    q[finite] = np.clip(q[finite], lower[finite], upper[finite])
+    return q
+
+
+def _pose(pose, field_name):
+    try:
+        return pose_to_se3(pose)
+    except ValueError as exc:
+        raise RequestError(errors.SCHEMA_VIOLATION, field_name, str(exc))
+
+
+def _prefix_names(model, geom, prefix):
+    for joint_id in range(1, model.njoints):
+        model.names[joint_id] = f"{prefix}/{model.names[joint_id]}"
+    for frame_id in range(1, len(model.frames)):
+        frame = model.frames[frame_id]
+        frame.name = f"{prefix}/{frame.name}"
+        model.frames[frame_id] = frame
+    for geom_object in geom.geometryObjects:
+        geom_object.name = f"{prefix}/{geom_object.name}"
+
+
+def _as_collision_shape(shape, field_name):
+    if isinstance(shape, coal.Cylinder):  # our convention: URDF cylinders are capsules
+        return coal.Capsule(shape.radius, 2.0 * shape.halfLength)
+    if isinstance(shape, (coal.Box, coal.Sphere, coal.Capsule, coal.Convex)):
+        return shape
+    if isinstance(shape, coal.BVHModelBase):
+        shape.buildConvexHull(True, "Qt")
+        return shape.convex
+    raise RequestError(errors.INVALID_MODEL, field_name,
+                       f"collision geometry {type(shape).__name__} is not supported")
+
+
+def _bounding_radius(shape) -> float:
+    if isinstance(shape, coal.Box):
+        return float(np.linalg.norm(shape.halfSide))
+    if isinstance(shape, coal.Sphere):
+        return float(shape.radius)
+    if isinstance(shape, coal.Capsule):
+        return float(shape.radius + shape.halfLength)
+    return float(np.max(np.linalg.norm(np.asarray(shape.points()), axis=1)))
