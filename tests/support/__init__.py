@@ -1,0 +1,1 @@
+"""Test support shared by the unit, integration and end-to-end tests (no product imports)."""
