@@ -1,0 +1,73 @@
+"""Strategy ``greedy``: the thesis's Algorithm 5 (SearchTree), iterative, with backtracking.
+
+At the current node: Adj(sigma) minus visited postures, n_min filter; all children solved in one
+``solve_many`` call; the feasible ones sorted by metric (ties: sorted contact ids) and kept as this
+level's remaining children; descend into the best. A node with no feasible unvisited child is a
+dead end: go back one level and take that level's next best remaining child. A posture is
+*visited* when the search descends into it (as in the thesis: a child solved but not entered may be
+solved again, from another parent); visited postures are never entered again.
+
+Goal test: on the root, then on each solved child as soon as its batch returns (among goal
+children the best metric wins) -- the search stops there instead of descending elsewhere first.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+from .postures import posture_key
+from .run import SearchRun
+from .tree import Node
+
+
+@dataclass
+class _Level:
+    node: Node
+    remaining: deque = field(default_factory=deque)
+
+
+def _order(node: Node):
+    return (node.metric, posture_key(node.posture))
+
+
+def search_greedy(run: SearchRun, root: Node) -> None:
+    """Runs until a Stop is raised (goal_reached, no_plan, budget_exhausted, cancelled, ...)."""
+    store = run.store
+    if run.is_goal(root):
+        run.reached(root)
+    visited = {root.posture}
+    stack: list[_Level] = []
+    current = root
+    while True:
+        children = run.children_of(current, lambda p: p in visited)
+        evaluated = run.expand(current, children)
+        nodes = [run.add_node(ev, current) for ev in evaluated if ev.feasible]
+        goals = sorted((n for n in nodes if run.is_goal(n)), key=_order)
+        if goals:
+            run.reached(goals[0])
+        stack.append(_Level(current, deque(sorted(nodes, key=_order))))
+
+        # choose the next node: best remaining child of the deepest level that has one
+        while True:
+            if not stack:
+                run.no_plan(f"every reachable posture was explored ({len(visited)} visited)")
+            level = stack[-1]
+            nxt = None
+            while level.remaining:
+                candidate = level.remaining.popleft()
+                if candidate.posture in visited:
+                    store.release(candidate)
+                    continue
+                nxt = candidate
+                break
+            if nxt is not None:
+                visited.add(nxt.posture)
+                current = nxt
+                break
+            stack.pop()
+            store.release(level.node)
+            if stack:
+                run.stats["backtracks"] += 1
+                run.emit("backtrack", **{"from": level.node.contacts,
+                                         "to": stack[-1].node.contacts})

@@ -1,0 +1,184 @@
+"""The planning problem handed to :func:`contact_planner.core.search.plan`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Optional
+
+from .metric import EXACT, FINAL_MATCH_MODES, Goal, Weights, as_vector3
+from .postures import Posture, invalid_reason
+
+GREEDY = "greedy"
+OPTIMAL = "optimal"
+STRATEGIES = (GREEDY, OPTIMAL)
+
+
+class ProblemError(ValueError):
+    """The planning problem is malformed; ``field`` names the offending part."""
+
+    def __init__(self, field_name: str, message: str):
+        super().__init__(f"{field_name}: {message}")
+        self.field = field_name
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Budgets:
+    """Search limits; None = unlimited.
+
+    max_nodes: node expansions; max_postures: posture solves (the root included);
+    time_limit_s: wall time of the whole search (also caps each request's options.time_limit_s).
+    """
+
+    max_nodes: Optional[int] = None
+    max_postures: Optional[int] = None
+    time_limit_s: Optional[float] = None
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    contacts: Mapping[str, tuple]  # id -> (surface_a, surface_b)
+    initial_posture: Posture
+    final_posture: Posture
+    scenario: Optional[str] = None  # a scenario name ...
+    system: Optional[dict] = None  # ... or an inline scenario (exactly one of the two)
+    goal: Optional[Goal] = None
+    weights: Weights = field(default_factory=Weights)
+    strategy: str = GREEDY
+    n_min: int = 1
+    budgets: Budgets = field(default_factory=Budgets)
+    solver_options: dict = field(default_factory=dict)
+    request_id: str = ""
+    final_match: str = EXACT  # "exact" (thesis: sigma_n == sigma_final) or "superset"
+
+    def __post_init__(self):
+        object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
+        object.__setattr__(self, "final_posture", frozenset(self.final_posture))
+        object.__setattr__(self, "contacts",
+                           {str(k): tuple(v) for k, v in dict(self.contacts).items()})
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> None:
+        if (self.scenario is None) == (self.system is None):
+            raise ProblemError("scenario", "give exactly one of scenario (name) or system (inline)")
+        if self.scenario is not None and (not isinstance(self.scenario, str) or not self.scenario):
+            raise ProblemError("scenario", "must be a non-empty string")
+        if self.system is not None and not isinstance(self.system, dict):
+            raise ProblemError("system", "must be an object")
+        if not self.contacts:
+            raise ProblemError("contacts", "no candidate contacts")
+        for cid, surfaces in self.contacts.items():
+            if len(surfaces) != 2 or not all(isinstance(s, str) and s for s in surfaces):
+                raise ProblemError("contacts", f"{cid!r} must join two named surfaces")
+            if surfaces[0] == surfaces[1]:
+                raise ProblemError("contacts", f"{cid!r} joins surface {surfaces[0]!r} to itself")
+        for name in ("initial_posture", "final_posture"):
+            reason = invalid_reason(getattr(self, name), self.contacts)
+            if reason:
+                raise ProblemError(name, reason)
+        if self.strategy not in STRATEGIES:
+            raise ProblemError("strategy", f"must be one of {STRATEGIES}, got {self.strategy!r}")
+        if not isinstance(self.n_min, int) or isinstance(self.n_min, bool) or self.n_min < 0:
+            raise ProblemError("n_min", "must be a non-negative integer")
+        if self.final_match not in FINAL_MATCH_MODES:
+            raise ProblemError("final_match", f"must be one of {FINAL_MATCH_MODES}")
+        for name in ("object_distance", "torque"):
+            w = getattr(self.weights, name)
+            if not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
+                raise ProblemError(f"weights.{name}", "must be a finite number >= 0")
+        for name in ("max_nodes", "max_postures"):
+            v = getattr(self.budgets, name)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise ProblemError(f"budgets.{name}", "must be a non-negative integer or null")
+        t = self.budgets.time_limit_s
+        if t is not None and (not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0):
+            raise ProblemError("budgets.time_limit_s", "must be a positive number or null")
+        g = self.goal
+        if g is not None:
+            if g.position is not None:
+                if g.object is None:
+                    raise ProblemError("goal.object", "a goal position needs the object's name")
+                try:
+                    as_vector3(g.position, "goal.position")
+                except ValueError as exc:
+                    raise ProblemError("goal.position", str(exc)) from None
+            if g.tolerance is not None and (not math.isfinite(g.tolerance) or g.tolerance < 0):
+                raise ProblemError("goal.tolerance", "must be a finite number >= 0")
+        if not isinstance(self.solver_options, dict):
+            raise ProblemError("options", "must be an object")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "PlanningProblem":
+        """Build from a JSON-like dict; missing parts default to the inline ``system``'s.
+
+        Keys: scenario | system, contacts ({id: [a, b]} or {id: {"surfaces": [a, b]}}),
+        initial_posture, final_posture, goal {object, position, tolerance, quaternion},
+        weights {object_distance, torque}, strategy, n_min, final_match,
+        budgets {max_nodes, max_postures, time_limit_s}, options, request_id.
+        """
+        if not isinstance(d, Mapping):
+            raise ProblemError("problem", "must be an object")
+        system = d.get("system")
+        base = system if isinstance(system, Mapping) else {}
+
+        def pick(key, default=None):
+            value = d.get(key)
+            return base.get(key, default) if value is None else value
+
+        raw_contacts = pick("contacts", {}) or {}
+        if not isinstance(raw_contacts, Mapping):
+            raise ProblemError("contacts", "must map contact ids to surface pairs")
+        contacts = {}
+        for cid, spec in raw_contacts.items():
+            surfaces = spec.get("surfaces") if isinstance(spec, Mapping) else spec
+            if not isinstance(surfaces, (list, tuple)):
+                raise ProblemError("contacts", f"{cid!r}: surfaces missing")
+            contacts[cid] = tuple(surfaces)
+
+        goal = None
+        raw_goal = pick("goal")
+        if raw_goal is not None:
+            if not isinstance(raw_goal, Mapping):
+                raise ProblemError("goal", "must be an object")
+            pos = raw_goal.get("position")
+            quat = raw_goal.get("quaternion")
+            tol = raw_goal.get("tolerance")
+            try:
+                goal = Goal(object=raw_goal.get("object"),
+                            position=None if pos is None else as_vector3(pos, "goal.position"),
+                            tolerance=None if tol is None else float(tol),
+                            quaternion=None if quat is None else tuple(float(q) for q in quat))
+            except (TypeError, ValueError) as exc:
+                raise ProblemError("goal", str(exc)) from None
+
+        raw_w = pick("weights") or {}
+        raw_b = d.get("budgets") or {}
+        try:
+            weights = Weights(object_distance=float(raw_w.get("object_distance", 1.0)),
+                              torque=float(raw_w.get("torque", 1.0e-4)))
+            t = raw_b.get("time_limit_s")
+            budgets = Budgets(max_nodes=raw_b.get("max_nodes"),
+                              max_postures=raw_b.get("max_postures"),
+                              time_limit_s=None if t is None else float(t))
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ProblemError("weights/budgets", str(exc)) from None
+
+        for key in ("initial_posture", "final_posture"):
+            value = pick(key)
+            if value is None:
+                raise ProblemError(key, "missing")
+            if isinstance(value, str) or not isinstance(value, (list, tuple, set, frozenset)):
+                raise ProblemError(key, "must be a list of contact ids")
+
+        problem = cls(contacts=contacts,
+                      initial_posture=frozenset(pick("initial_posture")),
+                      final_posture=frozenset(pick("final_posture")),
+                      scenario=d.get("scenario"), system=system, goal=goal, weights=weights,
+                      strategy=d.get("strategy", GREEDY), n_min=d.get("n_min", 1),
+                      budgets=budgets, solver_options=dict(d.get("options") or {}),
+                      request_id=str(d.get("request_id", "")),
+                      final_match=d.get("final_match", EXACT))
+        problem.validate()
+        return problem

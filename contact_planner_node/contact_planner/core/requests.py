@@ -1,0 +1,98 @@
+"""Posture requests built by the planner (formats in docs/contracts.md).
+
+Root: the initial posture, no fixed locations, no initial guess (the scenario's guess is used).
+Child of a solved parent:
+  * ``fixed_locations``: the parent's location ``(x, y, theta)`` of every contact kept from parent
+    to child -- the memory constraint the thesis lacked (its grasps slid between postures);
+  * ``initial_guess``: the parent's ``entities`` (joints and base), a warm start;
+  * goal, weights, options and the scenario reference (name or inline system) passed through.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Iterable, Optional
+
+from .metric import Goal, Weights
+from .postures import posture_key
+
+MAX_REQUEST_ID = 200  # the request schema's maxLength
+
+
+def scenario_ref(scenario: Optional[str], system: Optional[dict]) -> dict:
+    """``{"scenario": name}`` or ``{"system": inline dict}``."""
+    if system is not None:
+        return {"system": system}
+    return {"scenario": scenario}
+
+
+def goal_for_request(goal: Optional[Goal]) -> Optional[dict]:
+    """The request's ``goal`` (object, position[, quaternion]); None if the goal has no position."""
+    if goal is None or not goal.has_position:
+        return None
+    out = {"object": goal.object, "position": list(goal.position)}
+    if goal.quaternion is not None:
+        out["quaternion"] = list(goal.quaternion)
+    return out
+
+
+def locations_by_id(result: dict) -> dict:
+    """``{contact id: {"x", "y", "theta"}}`` from a result's ``"contacts"`` list."""
+    out = {}
+    for contact in result.get("contacts") or ():
+        loc = contact.get("location") if isinstance(contact, dict) else None
+        if loc is not None and "id" in contact:
+            out[contact["id"]] = {"x": float(loc["x"]), "y": float(loc["y"]),
+                                  "theta": float(loc["theta"])}
+    return out
+
+
+def fixed_locations_from(parent_result: dict, kept: Iterable[str]) -> dict:
+    """The parent's locations of the kept contacts (contacts missing from the result are skipped)."""
+    locations = locations_by_id(parent_result)
+    return {cid: locations[cid] for cid in posture_key(kept) if cid in locations}
+
+
+def initial_guess_from(parent_result: dict) -> dict:
+    """The parent's ``entities`` reduced to what a guess uses: ``joints`` and ``base``."""
+    out = {}
+    for name, entity in (parent_result.get("entities") or {}).items():
+        guess = {key: copy.deepcopy(entity[key]) for key in ("joints", "base")
+                 if isinstance(entity, dict) and entity.get(key) is not None}
+        out[name] = guess
+    return out
+
+
+def build_request(*, scenario: Optional[str], system: Optional[dict], contacts: Iterable[str],
+                  goal: Optional[Goal], weights: Weights, options: Optional[dict],
+                  request_id: str, fixed_locations: Optional[dict] = None,
+                  initial_guess: Optional[dict] = None) -> dict:
+    request = scenario_ref(scenario, system)
+    request["contacts"] = list(posture_key(contacts))
+    if fixed_locations:
+        request["fixed_locations"] = fixed_locations
+    if initial_guess:
+        request["initial_guess"] = initial_guess
+    goal_json = goal_for_request(goal)
+    if goal_json is not None:
+        request["goal"] = goal_json
+    request["weights"] = weights.as_dict()
+    if options:
+        request["options"] = dict(options)
+    request["request_id"] = request_id[:MAX_REQUEST_ID]
+    return request
+
+
+def build_root_request(*, scenario, system, contacts, goal, weights, options, request_id) -> dict:
+    return build_request(scenario=scenario, system=system, contacts=contacts, goal=goal,
+                         weights=weights, options=options, request_id=request_id)
+
+
+def build_child_request(*, scenario, system, parent_posture: Iterable[str], parent_result: dict,
+                        child_posture: Iterable[str], goal, weights, options,
+                        request_id: str) -> dict:
+    kept = frozenset(parent_posture) & frozenset(child_posture)
+    return build_request(scenario=scenario, system=system, contacts=child_posture, goal=goal,
+                         weights=weights, options=options, request_id=request_id,
+                         fixed_locations=fixed_locations_from(parent_result, kept),
+                         initial_guess=initial_guess_from(parent_result))

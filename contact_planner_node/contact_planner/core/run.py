@@ -1,0 +1,239 @@
+"""Shared machinery of one search run: statistics, events, budgets, cancellation, solving batches.
+
+Strategies (greedy.py, optimal.py) stop the run by raising :class:`Stop`; search.plan turns the
+stop into the plan JSON.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from .metric import MetricError, is_goal, metric
+from .postures import Adjacent, Posture, adjacent_postures, posture_key
+from .problem import PlanningProblem
+from .requests import build_child_request, build_root_request
+from .solver_interface import PostureSolver, SolverUnavailable, is_feasible
+from .tree import Node, NodeStore
+
+# plan statuses
+GOAL_REACHED = "goal_reached"
+NO_PLAN = "no_plan"
+BUDGET_EXHAUSTED = "budget_exhausted"
+CANCELLED = "cancelled"
+INITIAL_INFEASIBLE = "initial_infeasible"
+SOLVER_ERROR = "solver_error"
+PLAN_STATUSES = (GOAL_REACHED, NO_PLAN, BUDGET_EXHAUSTED, CANCELLED, INITIAL_INFEASIBLE,
+                 SOLVER_ERROR)
+
+INVALID_RESULT = "invalid_result"  # child_solved status of a "solved" result the metric can't use
+
+
+class Stop(Exception):
+    """Ends the search. ``node``: the goal node (goal_reached) or None (best partial is used)."""
+
+    def __init__(self, status: str, message: str, node: Optional[Node] = None):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+        self.node = node
+
+
+@dataclass
+class Evaluated:
+    """A solved child before the strategy decides to store it."""
+
+    adjacent: Adjacent
+    result: dict
+    status: str
+    feasible: bool
+    metric: Optional[float]
+
+
+class SearchRun:
+    def __init__(self, problem: PlanningProblem, solver: PostureSolver,
+                 events: Optional[Callable[[dict], None]] = None,
+                 cancel: Optional[Callable[[], bool]] = None,
+                 clock: Callable[[], float] = time.monotonic):
+        self.problem = problem
+        self.solver = solver
+        self._events = events
+        self._cancel = cancel
+        self._clock = clock
+        self._t0 = clock()
+        self._seq = 0
+        self.store = NodeStore()
+        self.best: Optional[Node] = None  # best partial node (lowest metric), pinned
+        self.stats = {"nodes_expanded": 0, "postures_solved": 0, "feasible": 0,
+                      "infeasible": 0, "backtracks": 0, "wall_time_s": 0.0,
+                      "peak_stored_nodes": 0, "solver_calls": 0}
+
+    # ------------------------------------------------------------------ events / time
+    def elapsed(self) -> float:
+        return self._clock() - self._t0
+
+    def emit(self, kind: str, **fields) -> None:
+        event = {"kind": kind, "request_id": self.problem.request_id, "seq": self._seq,
+                 "time_s": self.elapsed()}
+        event.update(fields)
+        self._seq += 1
+        if self._events is not None:
+            self._events(event)
+
+    def statistics(self) -> dict:
+        self.stats["wall_time_s"] = self.elapsed()
+        self.stats["peak_stored_nodes"] = self.store.peak
+        return dict(self.stats)
+
+    # ------------------------------------------------------------------ budgets
+    def _stop_budget(self, which: str, detail: str):
+        self.emit("budget_exhausted", which=which)
+        raise Stop(BUDGET_EXHAUSTED, f"budget exhausted ({which}: {detail})")
+
+    def check_expansion(self) -> None:
+        """Before expanding a node: the node budget."""
+        limit = self.problem.budgets.max_nodes
+        if limit is not None and self.stats["nodes_expanded"] >= limit:
+            self._stop_budget("nodes", f"{limit} expansions")
+
+    def check_batch(self, n_requests: int) -> None:
+        """Before a solve batch (and before each expansion): cancel, time, posture budget.
+        A batch that does not fit the posture budget entirely is not started."""
+        if self._cancel is not None and self._cancel():
+            self.emit("cancelled")
+            raise Stop(CANCELLED, "cancelled by request")
+        limit_t = self.problem.budgets.time_limit_s
+        if limit_t is not None and self.elapsed() >= limit_t:
+            self._stop_budget("time", f"{limit_t:g} s")
+        limit_p = self.problem.budgets.max_postures
+        if limit_p is not None and self.stats["postures_solved"] + n_requests > limit_p:
+            self._stop_budget("postures", f"{limit_p} solves, "
+                              f"{self.stats['postures_solved']} done, next batch {n_requests}")
+
+    def _options(self) -> dict:
+        options = dict(self.problem.solver_options)
+        limit_t = self.problem.budgets.time_limit_s
+        if limit_t is not None:
+            remaining = max(limit_t - self.elapsed(), 1e-3)
+            options["time_limit_s"] = min(float(options.get("time_limit_s", math.inf)), remaining)
+        return options
+
+    def _request_id(self, offset: int) -> str:
+        return f"{self.problem.request_id}/{self.stats['postures_solved'] + offset}"
+
+    # ------------------------------------------------------------------ solving
+    def _solve(self, requests: list) -> list:
+        self.stats["solver_calls"] += 1
+        try:
+            results = self.solver.solve_many(requests)
+        except SolverUnavailable as exc:
+            self.emit("solver_error", message=str(exc))
+            raise Stop(SOLVER_ERROR, f"posture solver unavailable: {exc}") from None
+        results = list(results) if results is not None else []
+        if len(results) != len(requests):
+            message = f"posture solver returned {len(results)} results for {len(requests)} requests"
+            self.emit("solver_error", message=message)
+            raise Stop(SOLVER_ERROR, message)
+        self.stats["postures_solved"] += len(requests)
+        return results
+
+    def _evaluate(self, adjacent: Adjacent, result, parent: Optional[Node], batch_time: float):
+        p = self.problem
+        status = result.get("status") if isinstance(result, dict) else None
+        feasible, value = is_feasible(result), None
+        if feasible:
+            try:
+                value = metric(result, p.weights, p.goal)
+            except (MetricError, KeyError, TypeError, ValueError):
+                feasible, status = False, INVALID_RESULT
+        self.stats["feasible" if feasible else "infeasible"] += 1
+        solve_time = batch_time
+        try:
+            solve_time = float(result["solver"]["time_s"])
+        except (KeyError, TypeError, ValueError):
+            pass
+        self.emit("child_solved", contacts=list(posture_key(adjacent.child)),
+                  parent=None if parent is None else parent.contacts,
+                  transition=adjacent.transition, changed_contact=adjacent.contact_id,
+                  status=status if status is not None else "missing",
+                  metric=value, solve_time_s=solve_time)
+        return Evaluated(adjacent, result if isinstance(result, dict) else {}, status, feasible,
+                         value)
+
+    def solve_root(self) -> Node:
+        p = self.problem
+        self.check_batch(1)
+        request = build_root_request(scenario=p.scenario, system=p.system,
+                                     contacts=p.initial_posture, goal=p.goal, weights=p.weights,
+                                     options=self._options(), request_id=self._request_id(0))
+        t = self.elapsed()
+        (result,) = self._solve([request])
+        ev = self._evaluate(Adjacent(p.initial_posture, None, None), result, None,
+                            self.elapsed() - t)
+        if not ev.feasible:
+            self.emit("initial_infeasible", status=ev.status)
+            detail = ""
+            if isinstance(ev.result.get("solver"), dict):
+                detail = ev.result["solver"].get("ipopt_message") or ""
+            raise Stop(INITIAL_INFEASIBLE,
+                       f"initial posture {_fmt(p.initial_posture)} is not feasible "
+                       f"(status {ev.status}{': ' + detail if detail else ''})")
+        return self.add_node(ev, None)
+
+    def children_of(self, node: Node, exclude: Callable[[Posture], bool]) -> list:
+        """Adj(node) minus excluded postures, after the n_min filter."""
+        return [a for a in adjacent_postures(node.posture, self.problem.contacts,
+                                             self.problem.n_min)
+                if not exclude(a.child)]
+
+    def expand(self, node: Node, children: list) -> list:
+        """Check budgets, emit node_expanded, solve all children in ONE solve_many call."""
+        self.check_expansion()
+        self.check_batch(len(children))
+        self.stats["nodes_expanded"] += 1
+        self.emit("node_expanded", contacts=node.contacts, depth=node.depth, metric=node.metric,
+                  cumulative_cost=node.cost, n_children=len(children))
+        if not children:
+            return []
+        p = self.problem
+        options = self._options()
+        requests = [build_child_request(scenario=p.scenario, system=p.system,
+                                        parent_posture=node.posture, parent_result=node.result,
+                                        child_posture=a.child, goal=p.goal, weights=p.weights,
+                                        options=options, request_id=self._request_id(i))
+                    for i, a in enumerate(children)]
+        t = self.elapsed()
+        results = self._solve(requests)
+        batch_time = self.elapsed() - t
+        return [self._evaluate(a, r, node, batch_time) for a, r in zip(children, results)]
+
+    # ------------------------------------------------------------------ nodes
+    def add_node(self, ev: Evaluated, parent: Optional[Node]) -> Node:
+        node = self.store.add(posture=ev.adjacent.child, parent=parent, result=ev.result,
+                              metric=ev.metric, transition=ev.adjacent.transition,
+                              changed_contact=ev.adjacent.contact_id)
+        if self.best is None or (node.metric, node.cost) < (self.best.metric, self.best.cost):
+            old, self.best = self.best, node
+            self.store.pin(node)
+            if old is not None:
+                self.store.unpin(old)
+        return node
+
+    def is_goal(self, node: Node) -> bool:
+        p = self.problem
+        return is_goal(node.posture, node.result, p.final_posture, p.goal, p.final_match)
+
+    def reached(self, node: Node) -> None:
+        self.emit("goal_reached", contacts=node.contacts, cumulative_cost=node.cost)
+        raise Stop(GOAL_REACHED, f"goal reached: {node.depth + 1} postures "
+                   f"({node.depth} transitions), cumulative cost {node.cost:.6g}", node)
+
+    def no_plan(self, explored: str) -> None:
+        self.emit("no_plan")
+        raise Stop(NO_PLAN, f"no plan: {explored}")
+
+
+def _fmt(p) -> str:
+    return "{" + ", ".join(posture_key(p)) + "}"
