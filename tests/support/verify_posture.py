@@ -648,7 +648,8 @@ def _check_objective(result: dict, tol: dict, v: list[str]) -> None:
                      f"|p_object - goal|^2 = {od_term:.9g}")
     weights = result.get("weights")
     if weights is not None:
-        total = (float(weights.get("object_distance", 0.0)) * float(objective["object_distance"])
-                 + float(weights.get("torque", 0.0)) * float(objective["torque"]))
+        # every weighted term the result reports (the regularisation depends on the initial
+        # guess, so only its share of the total is checked, not its value)
+        total = sum(float(w) * float(objective[k]) for k, w in weights.items() if k in objective)
         if not close(float(objective["total"]), total):
             v.append(f"[objective] total {objective['total']:.9g} != weighted sum {total:.9g}")

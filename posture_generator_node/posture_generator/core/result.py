@@ -21,6 +21,8 @@ def build_result(system, request, nlp, x, status, solver, goal, margin) -> dict:
         "collision": _collision(system, kin, nlp.collisions.pairs, margin),
         "goal": _goal(system, goal),
         "objective": {"total": float(nlp.f), **{k: float(v) for k, v in nlp.terms.items()}},
+        "weights": {"object_distance": nlp.w_object, "torque": nlp.w_torque,
+                    "regularization": nlp.w_regularization},
         "solver": solver,
     }
 
