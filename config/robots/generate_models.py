@@ -212,8 +212,8 @@ IIWA_RADII = [0.07, 0.07, 0.07, 0.065, 0.065, 0.06, 0.055]
 PAD_SIZE = (0.06, 0.06, 0.02)     # suction pad, outer face = contact surface at z = 0.02
 LINK7_BOX = (0.06, 0.06, 0.03)    # flange disc, z in [0.015, 0.045] of link7
 LINK6_TOP_CLEARANCE = 0.025       # link6 capsule ends this far below the pad's inner face
-ARM_Y = 0.4
-BASE_SIZE = (0.3, 1.0, 0.05)
+ARM_Y = 0.8                         # arms 1.6 m apart: see config/scenarios/seed_s2_two_platforms.yaml
+BASE_SIZE = (0.3, 1.8, 0.05)
 BASE_MASS = 10.0
 
 

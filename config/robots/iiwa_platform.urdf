@@ -3,8 +3,8 @@
 <!-- iiwa_platform: two KUKA LBR iiwa 14 R820 arms on a plate, each with a suction pad. -->
 <!-- -->
 <!-- Frames: link `base` is the mounting plane (z up). The left arm's link0 is at -->
-<!-- (0, +0.4, 0), the right arm's at (0, -0.4, 0), both pointing up (+z). -->
-<!-- The plate `base` is a box 0.3 x 1 x 0.05 below z = 0 (top face at z = 0): place the -->
+<!-- (0, +0.8, 0), the right arm's at (0, -0.8, 0), both pointing up (+z). -->
+<!-- The plate `base` is a box 0.3 x 1.8 x 0.05 below z = 0 (top face at z = 0): place the -->
 <!-- platform at z >= 0.05 above a floor, or exclude base/floor, to keep them apart. -->
 <!-- -->
 <!-- Names (prefix <p> = left_ | right_): links <p>link0 .. <p>link7, <p>pad; -->
@@ -40,16 +40,16 @@
     <inertial>
       <origin xyz="0 0 -0.025" rpy="0 0 0"/>
       <mass value="10"/>
-      <inertia ixx="0.835416667" ixy="0" ixz="0" iyy="0.0770833333" iyz="0" izz="0.908333333"/>
+      <inertia ixx="2.70208333" ixy="0" ixz="0" iyy="0.0770833333" iyz="0" izz="2.775"/>
     </inertial>
     <visual>
       <origin xyz="0 0 -0.025" rpy="0 0 0"/>
-      <geometry><box size="0.3 1 0.05"/></geometry>
+      <geometry><box size="0.3 1.8 0.05"/></geometry>
       <material name="grey"/>
     </visual>
     <collision>
       <origin xyz="0 0 -0.025" rpy="0 0 0"/>
-      <geometry><box size="0.3 1 0.05"/></geometry>
+      <geometry><box size="0.3 1.8 0.05"/></geometry>
     </collision>
   </link>
   <!-- left_link0: fixed base of the arm, frame on the mounting plane -->
@@ -82,7 +82,7 @@
   <joint name="left_mount" type="fixed">
     <parent link="base"/>
     <child link="left_link0"/>
-    <origin xyz="0 0.4 0" rpy="0 0 0"/>
+    <origin xyz="0 0.8 0" rpy="0 0 0"/>
   </joint>
   <!-- left_link1: frame at A1, capsule axis A1..A2 -->
   <link name="left_link1">
@@ -365,7 +365,7 @@
   <joint name="right_mount" type="fixed">
     <parent link="base"/>
     <child link="right_link0"/>
-    <origin xyz="0 -0.4 0" rpy="0 0 0"/>
+    <origin xyz="0 -0.8 0" rpy="0 0 0"/>
   </joint>
   <!-- right_link1: frame at A1, capsule axis A1..A2 -->
   <link name="right_link1">

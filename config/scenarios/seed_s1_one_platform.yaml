@@ -1,6 +1,6 @@
 name: seed_s1_one_platform
 description: >
-  Thesis scenario 1. One platform (two KUKA iiwa 14 arms 0.8 m apart on one base, facing +x)
+  Thesis scenario 1. One platform (two KUKA iiwa 14 arms 1.6 m apart on one base, facing +x)
   holds a 1 m stick with suction pads. The stick starts on the left arm's pad (C1, left half of its
   top face) and must end on the right arm's pad (C2, right half of its top face), with the stick
   brought in front of the right arm. One arm alone cannot hand the stick over, and the stick cannot
@@ -14,7 +14,7 @@ entities:
   stick:
     kind: object
     model: objects/stick.urdf
-    base: {position: [0.5, 0.15, 0.42], quaternion: [0.0, 0.0, 0.7071068, 0.7071068]}
+    base: {position: [0.5, 0.55, 0.42], quaternion: [0.0, 0.0, -0.7071068, 0.7071068]}
   floor:
     kind: environment
     model: environment/floor.urdf
@@ -55,6 +55,6 @@ initial_posture: [C1]
 final_posture: [C2]
 goal:
   object: stick
-  position: [0.5, -0.4, 0.45]
-  tolerance: 0.05
-weights: {object_distance: 1.0, torque: 1.0e-4}
+  position: [0.5, -0.8, 0.45]
+  tolerance: 0.15
+weights: {object_distance: 100.0, torque: 1.0e-5}

@@ -98,6 +98,9 @@ def arm_contacts(n):
 
 
 def make_problem(contacts, init, final, strategy="greedy", goal=None, **kw):
+    # The fake goals carry no tolerance, so these graphs use the thesis's exact final match;
+    # the default (superset with an object tolerance) is exercised on the real scenarios.
+    kw.setdefault("final_match", "exact")
     if goal is None:
         goal = Goal(object=OBJ, position=GOAL_POS)
     return PlanningProblem(contacts=contacts, initial_posture=P(init), final_posture=P(final),

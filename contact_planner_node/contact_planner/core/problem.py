@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
-from .metric import EXACT, FINAL_MATCH_MODES, Goal, Weights, as_vector3
+from .metric import EXACT, FINAL_MATCH_MODES, SUPERSET, Goal, Weights, as_vector3
 from .postures import Posture, invalid_reason
 
 GREEDY = "greedy"
@@ -50,7 +50,9 @@ class PlanningProblem:
     budgets: Budgets = field(default_factory=Budgets)
     solver_options: dict = field(default_factory=dict)
     request_id: str = ""
-    final_match: str = EXACT  # "exact" (thesis: sigma_n == sigma_final) or "superset"
+    # "superset" (the goal test of our spec: the posture contains the final contacts and the
+    # object is within tolerance of its goal) or "exact" (the thesis's sigma_n == sigma_final)
+    final_match: str = SUPERSET
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
@@ -179,6 +181,6 @@ class PlanningProblem:
                       strategy=d.get("strategy", GREEDY), n_min=d.get("n_min", 1),
                       budgets=budgets, solver_options=dict(d.get("options") or {}),
                       request_id=str(d.get("request_id", "")),
-                      final_match=d.get("final_match", EXACT))
+                      final_match=d.get("final_match", SUPERSET))
         problem.validate()
         return problem

@@ -10,22 +10,41 @@ from . import errors
 from .constraints import Layout, pair_distance
 from .errors import RequestError
 from .kinematics import Kinematics
-from .nlp import PostureNLP
+from .nlp import FEASIBILITY_TOLERANCE, PostureNLP
 from .result import build_result
 from .spatial import FLIP_X, pose_to_se3, rot_z
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
-DEFAULT_OPTIONS = {"max_iterations": 300, "time_limit_s": 10.0, "tolerance": 1e-6,
+DEFAULT_REGULARIZATION = 1e-3
+DEFAULT_OPTIONS = {"max_iterations": 150, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None}
 ACTIVATION_DISTANCE = 0.3
 MAX_COLLISION_ROUNDS = 4
-FEASIBILITY_TOLERANCE = 1e-5
 
+EXTRA_IPOPT_OPTIONS: dict = {}  # for experiments and benchmarks
 IPOPT_SOLVED = (0, 1)
 IPOPT_INFEASIBLE = (2, 3, 4, -2)
 IPOPT_ITERATIONS = (-1,)
 IPOPT_TIME = (-4, -5)
 IPOPT_USER_STOP = 5  # our intermediate callback stops at the wall-clock deadline
+
+
+class _Problem:
+    """What stays the same across the phases and collision rounds of one solve."""
+
+    def __init__(self, contacts, fixed, goal, candidates, margin, options, deadline):
+        self.contacts, self.fixed, self.goal = contacts, fixed, goal
+        self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
+
+
+class _Phase:
+    """The outcome of one phase: its last NLP, point, status and bookkeeping."""
+
+    def __init__(self):
+        self.nlp, self.x, self.active = None, None, []
+        self.status, self.converged, self.feasible = "solver_error", False, False
+        self.iterations, self.violation = 0, float("inf")
+        self.info = {"status": -199, "status_msg": b"not run"}
 
 
 class PostureGenerator:
@@ -51,40 +70,87 @@ class PostureGenerator:
         weights = {**system.scenario.get("weights", {}), **request.get("weights", {})}
 
         started = time.perf_counter()
+        deadline = started + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
         q_ref = self._seat_free_entities(q_ref, contacts, fixed)
         kin0 = Kinematics(system, q_ref, np.zeros(system.model.nv))
         active = self._near_pairs(kin0, candidates, margin)
         x = self._initial_point(kin0, contacts, fixed)
-        iterations, status, info = 0, "solver_error", {"status": -199, "status_msg": b""}
+        problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
+        # Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
+        # solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
+        # that feasible point and keeps the best feasible iterate it passes through, so a
+        # quasi-Newton run that does not settle still returns a valid, improved posture.
+        feasibility = {"object_distance": 0.0, "torque": 0.0,
+                       "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
+        phase1 = self._solve_phase(problem, q_ref, x, active, feasibility)
+        final = phase1
+        if phase1.status == "solved":
+            phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
+                                       phase1.active, weights, keep_best=True)
+            final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
+            final.iterations += phase1.iterations
+        solver = {"iterations": int(final.iterations), "time_s": time.perf_counter() - started,
+                  "max_constraint_violation": final.violation,
+                  "ipopt_status": int(final.info["status"]),
+                  "ipopt_message": _text(final.info["status_msg"]),
+                  "optimal": bool(final.status == "solved" and final.converged),
+                  "collision_pairs_checked": len(candidates),
+                  "collision_pairs_constrained": len(final.active)}
+        return build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+
+    def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False):
+        """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
+        system = self.system
+        outcome = _Phase()
         for _ in range(MAX_COLLISION_ROUNDS):
-            nlp = PostureNLP(system, contacts, q_ref, fixed, goal, weights, active, margin)
-            remaining = options["time_limit_s"] - (time.perf_counter() - started)
+            nlp = PostureNLP(system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
+                             active, problem.margin)
+            nlp.keep_best = keep_best
+            remaining = problem.deadline - time.perf_counter()
             if remaining <= 0:
-                status = "time_limit"
+                outcome.status = "time_limit"
                 break
-            x, info = self._run_ipopt(nlp, x, options, remaining)
-            iterations += nlp.iterations
-            nlp.max_violation(x)  # evaluate at the returned point before looking at distances
-            status = _status_of(info["status"])
-            if status != "solved":
+            x, info = self._run_ipopt(nlp, x, problem.options, remaining)
+            outcome.iterations += nlp.iterations
+            outcome.info = info
+            if keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
+                x = nlp.best_x  # the best feasible iterate of a run that did not converge
+                outcome.converged = False
+            else:
+                outcome.converged = _status_of(info["status"]) == "solved"
+            outcome.nlp, outcome.x, outcome.active = nlp, x, active
+            violation = nlp.max_violation(x)  # evaluates at x before distances are looked at
+            feasible = violation <= FEASIBILITY_TOLERANCE
+            outcome.status = "solved" if feasible else _status_of(info["status"])
+            if outcome.status == "solved" and not feasible:
+                outcome.status = "infeasible"
+            if not feasible:
                 break
-            violated = self._violated_pairs(nlp, candidates, active, margin)
+            violated = self._violated_pairs(nlp, problem.candidates, active, problem.margin)
             if not violated:
                 break
-            active = sorted(set(active) | set(violated) | set(self._near_pairs(nlp.kin, candidates, margin)))
+            # Pairs that came close only at this solution: constrain them and solve again from it.
+            active = sorted(set(active) | set(violated)
+                            | set(self._near_pairs(nlp.kin, problem.candidates, problem.margin)))
             x = _recentre(nlp, x)
             q_ref = nlp.kin.q
-        violation = nlp.max_violation(x)
-        if status == "solved" and (violation > FEASIBILITY_TOLERANCE
-                                   or self._violated_pairs(nlp, candidates, active, margin)):
-            status = "infeasible"
-        solver = {"iterations": int(iterations), "time_s": time.perf_counter() - started,
-                  "max_constraint_violation": violation, "ipopt_status": int(info["status"]),
-                  "ipopt_message": _text(info["status_msg"]),
-                  "collision_pairs_checked": len(candidates),
-                  "collision_pairs_constrained": len(active)}
-        return build_result(system, request, nlp, x, status, solver, goal, margin)
+            outcome.status = "infeasible"  # unless the next round clears them
+        if outcome.nlp is not None:
+            outcome.violation = outcome.nlp.max_violation(outcome.x)
+        outcome.feasible = outcome.status == "solved"
+        return outcome
+
+    def _reevaluate(self, problem, phase, weights):
+        """Phase 1's posture described with the full objective (when phase 2 found nothing better)."""
+        nlp = PostureNLP(self.system, problem.contacts, phase.nlp.kin.q, problem.fixed, problem.goal,
+                         weights, phase.active, problem.margin)
+        outcome = _Phase()
+        outcome.nlp, outcome.x, outcome.active = nlp, _recentre(phase.nlp, phase.x), phase.active
+        outcome.status, outcome.info, outcome.converged = "solved", phase.info, False
+        outcome.violation = nlp.max_violation(outcome.x)
+        outcome.feasible = True
+        return outcome
 
     # --- request parts -------------------------------------------------------------------------
     def _fixed_locations(self, fixed, contact_ids):
@@ -129,12 +195,16 @@ class PostureGenerator:
         x = np.zeros(layout.n)
         carried = sum(e.mass for e in system.entities.values() if e.root_joint_id)
         weight = carried * np.linalg.norm(system.model.gravity.linear)
+        up = -system.model.gravity.linear / max(np.linalg.norm(system.model.gravity.linear), 1e-9)
+        share = weight / (4.0 * max(len(contacts), 1))
         for contact in contacts:
             x[layout.location(contact.id)] = fixed.get(contact.id, _guess_location(kin, contact))
-            normal = kin.frame(contact.a.frame_id).rotation[:, 2]
-            share = weight / (4.0 * max(len(contacts), 1))
+            # Each point starts carrying its share of the weight against gravity: upwards on B
+            # when B is the free body (a pad under or holding an object), downwards when A is.
+            a_is_free = bool(system.entities[contact.a.entity].root_joint_id) and \
+                not system.entities[contact.b.entity].root_joint_id
             for k in range(4):
-                x[layout.force(contact.id, k)] = share * normal
+                x[layout.force(contact.id, k)] = (-share if a_is_free else share) * up
         return x
 
     def _seat_free_entities(self, q, contacts, fixed):
@@ -188,6 +258,10 @@ class PostureGenerator:
         problem.add_option("print_level", int(options.get("print_level", 0)))
         problem.add_option("sb", "yes")
         problem.add_option("hessian_approximation", "limited-memory")
+        # SR1 updates may be indefinite, which suits the non-convex contact constraints: on the
+        # seed scenarios they converged in a third of the iterations BFGS needed.
+        problem.add_option("limited_memory_update_type", "sr1")
+        problem.add_option("limited_memory_max_history", 10)
         problem.add_option("max_iter", int(options["max_iterations"]))
         problem.add_option("max_cpu_time", float(time_limit))
         nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
@@ -203,6 +277,8 @@ class PostureGenerator:
         problem.add_option("fixed_variable_treatment", "make_parameter")
         problem.add_option("bound_push", 1e-6)
         problem.add_option("bound_frac", 1e-6)
+        for key, value in EXTRA_IPOPT_OPTIONS.items():
+            problem.add_option(key, value)
         obj_scale, x_scale, g_scale = nlp.scaling()
         problem.set_problem_scaling(obj_scale, x_scale, g_scale)
         problem.add_option("nlp_scaling_method", "user-scaling")

@@ -10,6 +10,8 @@ from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Lay
                           StaticTorques)
 from .kinematics import Kinematics
 
+FEASIBILITY_TOLERANCE = 1e-5  # largest accepted violation of any constraint (m, rad, N, N m)
+
 
 class PostureNLP:
     def __init__(self, system, contacts, q_ref, fixed_locations, goal, weights, collision_pairs,
@@ -23,6 +25,7 @@ class PostureNLP:
         # configurations equally good (redundant arms), and Ipopt's quasi-Newton steps crawl
         # along such flat valleys. The pull makes the optimum unique and keeps the warm start.
         self.w_regularization = float(weights.get("regularization", 1e-3))
+        self.keep_best, self.best_x, self.best_f = False, None, float("inf")
         self.blocks = []
         for contact in contacts:
             self.blocks += [ContactPose(system, contact, self.layout),
@@ -91,6 +94,8 @@ class PostureNLP:
         self.f, self.grad = self._objective(kin, x)
         self.kin = kin
         self._cached_x = x
+        if self.keep_best:
+            self._remember_if_best(x)
 
     def _objective(self, kin, x):
         grad = np.zeros(self.n)
@@ -142,6 +147,11 @@ class PostureNLP:
         self.iterations = iter_count
         return time.perf_counter() < self.deadline
 
+    def _remember_if_best(self, x):
+        """Every point Ipopt evaluates that satisfies all constraints is a valid posture."""
+        if self.f < self.best_f and self._violation_at_cache(x) <= FEASIBILITY_TOLERANCE:
+            self.best_x, self.best_f = x.copy(), self.f
+
     def _force_unit(self):
         """The force one contact point carries if all points share the carried weight."""
         carried = sum(e.mass for e in self.system.entities.values() if e.root_joint_id)
@@ -176,6 +186,9 @@ class PostureNLP:
     def max_violation(self, x) -> float:
         """Largest violation of constraints and variable bounds at x, recomputed."""
         self._evaluate(x)
+        return self._violation_at_cache(x)
+
+    def _violation_at_cache(self, x) -> float:
         g_violation = np.maximum(self.cl - self.g, 0.0) + np.maximum(self.g - self.cu, 0.0)
         x_violation = np.maximum(self.lb - x, 0.0) + np.maximum(x - self.ub, 0.0)
         return float(max(g_violation.max(initial=0.0), x_violation.max(initial=0.0)))
