@@ -110,6 +110,8 @@ class PostureGenerator:
             remaining = problem.deadline - time.perf_counter()
             if remaining <= 0:
                 outcome.status = "time_limit"
+                if outcome.nlp is None:  # out of time before the first run: report the start
+                    outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
             x, info = self._run_ipopt(nlp, x, problem.options, remaining)
             outcome.iterations += nlp.iterations

@@ -9,7 +9,7 @@ from .spatial import se3_to_pose
 def build_result(system, request, nlp, x, status, solver, goal, margin) -> dict:
     nlp.max_violation(x)  # evaluates at x, so nlp.kin / torques / terms describe x
     kin = nlp.kin
-    return {
+    result = {
         "status": status,
         "request_id": str(request.get("request_id", "")),
         "scenario": system.name,
@@ -25,6 +25,9 @@ def build_result(system, request, nlp, x, status, solver, goal, margin) -> dict:
                     "regularization": nlp.w_regularization},
         "solver": solver,
     }
+    if result["goal"] is None:
+        del result["goal"]
+    return result
 
 
 def _entity(system, kin, torque, entity):

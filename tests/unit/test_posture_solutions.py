@@ -1,0 +1,290 @@
+"""Postures solved by the core and re-verified by the independent verifier.
+
+Every solved result must pass tests/support/verify_posture.py (which shares no code with the
+product). Chains of postures are warm-started as the planner does: the child request's
+`initial_guess` is the parent result's entities (joints, base) and its `fixed_locations` are the
+parent's locations of the contacts kept, which the child must then reproduce exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from contact_planner.core.requests import fixed_locations_from, initial_guess_from
+from posture_generator.core import ModelLibrary, PostureGenerator, System
+from tests.support.verify_posture import verify_posture
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "config"
+SCENARIOS = CONFIG / "scenarios"
+MODEL_DIRS = [str(CONFIG)]
+LOCATION_TOL = 1e-6
+SEED_SCENARIOS = [name for name in ("seed_s2_two_platforms", "seed_s3_swapped")
+                  if (SCENARIOS / f"{name}.yaml").is_file()]
+
+
+def _library() -> ModelLibrary:
+    return ModelLibrary(model_dirs=[CONFIG], scenario_dirs=[SCENARIOS])
+
+
+def _system(lib, scenario) -> System:
+    if isinstance(scenario, str):
+        scenario = lib.load_scenario(scenario)
+    if isinstance(scenario, System):
+        return scenario
+    if hasattr(lib, "system_from_dict"):
+        return lib.system_from_dict(scenario)
+    return System(scenario, lib)
+
+
+_GENERATORS: dict[str, PostureGenerator] = {}
+
+
+def generator(name: str) -> PostureGenerator:
+    if name not in _GENERATORS:
+        _GENERATORS[name] = PostureGenerator(_system(_library(), name))
+    return _GENERATORS[name]
+
+
+def child_request(scenario: str, contacts: list[str], parent=None, parent_contacts=()) -> dict:
+    request = {"scenario": scenario, "contacts": list(contacts),
+               "request_id": f"{scenario}:{'+'.join(contacts)}"}
+    if parent is not None:
+        kept = set(parent_contacts) & set(contacts)
+        request["initial_guess"] = initial_guess_from(parent)
+        fixed = fixed_locations_from(parent, kept)
+        if fixed:
+            request["fixed_locations"] = fixed
+    return request
+
+
+def assert_verified(result: dict) -> None:
+    assert result["status"] == "solved", (
+        f"status {result['status']!r}: {result['solver'].get('ipopt_message')}")
+    violations = verify_posture(result, MODEL_DIRS)
+    assert violations == [], "verifier:\n  " + "\n  ".join(violations)
+
+
+def assert_locations_kept(result: dict, fixed: dict) -> None:
+    reported = {c["id"]: c["location"] for c in result["contacts"]}
+    for contact_id, location in fixed.items():
+        got = reported[contact_id]
+        assert abs(got["x"] - location["x"]) <= LOCATION_TOL, (contact_id, got, location)
+        assert abs(got["y"] - location["y"]) <= LOCATION_TOL, (contact_id, got, location)
+        turn = math.remainder(got["theta"] - location["theta"], 2.0 * math.pi)
+        assert abs(turn) <= LOCATION_TOL, (contact_id, got, location)
+
+
+class Chain:
+    """Solves a sequence of postures, each warm-started from the previous solved one."""
+
+    def __init__(self, scenario: str):
+        self.scenario = scenario
+        self.results: dict[tuple, dict] = {}
+        self.requests: dict[tuple, dict] = {}
+        self.times: dict[tuple, float] = {}
+        self._last = None
+
+    def solve(self, contacts: list[str]) -> dict:
+        key = tuple(contacts)
+        if key not in self.results:
+            parent, parent_contacts = self._last or (None, ())
+            request = child_request(self.scenario, contacts, parent, parent_contacts)
+            started = time.perf_counter()
+            result = generator(self.scenario).solve(request)
+            self.times[key] = time.perf_counter() - started
+            self.requests[key], self.results[key] = request, result
+            if result["status"] == "solved":
+                self._last = (result, contacts)
+        return self.results[key]
+
+    def result_or_skip(self, contacts: list[str]) -> dict:
+        key = tuple(contacts)
+        if key not in self.results:
+            pytest.skip(f"{key} was not solved")
+        return self.results[key]
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenario 1: {C1} -> {C1, C2} -> {C2}
+# ---------------------------------------------------------------------------------------------
+
+S1 = "seed_s1_one_platform"
+S1_CHAIN = [["C1"], ["C1", "C2"], ["C2"]]
+
+
+@pytest.fixture(scope="module")
+def s1_chain():
+    chain = Chain(S1)
+    for contacts in S1_CHAIN:
+        result = chain.solve(contacts)
+        if result["status"] != "solved":
+            break  # the next ones would not be warm-started like the planner's
+    return chain
+
+
+@pytest.mark.parametrize("contacts", S1_CHAIN, ids=["+".join(c) for c in S1_CHAIN])
+def test_s1_posture_solved_and_verified(s1_chain, contacts):
+    result = s1_chain.result_or_skip(contacts)
+    assert_verified(result)
+    assert result["contact_ids"] == contacts
+    assert_locations_kept(result, s1_chain.requests[tuple(contacts)].get("fixed_locations", {}))
+    assert s1_chain.times[tuple(contacts)] < 10.0
+
+
+def test_s1_chain_keeps_locations(s1_chain):
+    """The grasp does not slide from one posture to the next (the planner's memory constraint)."""
+    both = s1_chain.result_or_skip(["C1", "C2"])
+    first = s1_chain.result_or_skip(["C1"])
+    last = s1_chain.result_or_skip(["C2"])
+    assert set(s1_chain.requests[("C1", "C2")]["fixed_locations"]) == {"C1"}
+    assert set(s1_chain.requests[("C2",)]["fixed_locations"]) == {"C2"}
+    assert_locations_kept(both, fixed_locations_from(first, ["C1"]))
+    assert_locations_kept(last, fixed_locations_from(both, ["C2"]))
+
+
+def test_s1_single_arm_holds_the_stick_weight(s1_chain):
+    """Free-body check of the result: the contact forces on the stick carry its 1 kg."""
+    result = s1_chain.result_or_skip(["C1"])
+    total = sum(np.asarray(p["force"]) for c in result["contacts"] for p in c["points"])
+    np.testing.assert_allclose(total, [0.0, 0.0, 9.81], atol=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# Biped standing: {L, R}, then one foot {L}
+# ---------------------------------------------------------------------------------------------
+
+BIPED = "biped_standing"
+
+
+@pytest.fixture(scope="module")
+def biped_chain():
+    chain = Chain(BIPED)
+    if chain.solve(["L", "R"])["status"] == "solved":
+        chain.solve(["L"])
+    return chain
+
+
+def test_biped_two_feet(biped_chain):
+    result = biped_chain.result_or_skip(["L", "R"])
+    assert_verified(result)
+    base = result["entities"]["biped"]["base"]["position"]
+    assert 0.6 < base[2] < 1.0, f"pelvis at z = {base[2]}"
+    normal_forces = [sum(p["force"][2] for p in c["points"]) for c in result["contacts"]]
+    # forces are the soles' (A) on the floor (B): together they push the 30 kg down
+    assert sum(normal_forces) == pytest.approx(-30.0 * 9.81, rel=1e-3)
+
+
+def _com(result: dict) -> np.ndarray:
+    """The biped's centre of mass, from the URDF and the result's joints (pinocchio directly)."""
+    model = pin.buildModelFromUrdf(str(CONFIG / "robots" / "biped.urdf"), pin.JointModelFreeFlyer())
+    data = model.createData()
+    entity = result["entities"]["biped"]
+    q = pin.neutral(model)
+    q[:3] = entity["base"]["position"]
+    q[3:7] = entity["base"]["quaternion"]
+    for name, value in entity["joints"].items():
+        q[model.joints[model.getJointId(name)].idx_q] = value
+    return np.array(pin.centerOfMass(model, data, q))
+
+
+def test_biped_one_foot(biped_chain):
+    """Single support is statically possible only with the centre of mass over the sole."""
+    biped_chain.result_or_skip(["L", "R"])
+    result = biped_chain.results.get(("L",))
+    if result is None or result["status"] != "solved":
+        status = None if result is None else result["status"]
+        pytest.xfail(f"single support [L] not solved (status {status!r})")
+    assert_verified(result)
+    assert_locations_kept(result, biped_chain.requests[("L",)]["fixed_locations"])
+    corners = np.array([p["position"] for p in result["contacts"][0]["points"]])[:, :2]
+    com = _com(result)[:2]
+    # the sole is flat on z = 0 (verified above): the COM's ground projection lies in its rectangle
+    centre = corners.mean(axis=0)
+    ring = corners[np.argsort(np.arctan2(*(corners - centre).T[::-1]))]  # counter-clockwise
+    for k in range(4):
+        edge, to_com = ring[(k + 1) % 4] - ring[k], com - ring[k]
+        inside = edge[0] * to_com[1] - edge[1] * to_com[0]
+        assert inside >= -1e-6, f"COM {com} outside the sole {ring.tolist()}"
+
+
+# ---------------------------------------------------------------------------------------------
+# The lead's other seed scenarios: their initial posture
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", SEED_SCENARIOS)
+def test_seed_initial_posture(scenario):
+    system = generator(scenario).system
+    contacts = list(system.scenario["initial_posture"])
+    result = generator(scenario).solve(child_request(scenario, contacts))
+    assert_verified(result)
+    assert result["contact_ids"] == contacts
+
+
+# ---------------------------------------------------------------------------------------------
+# Failures that must be reported as such
+# ---------------------------------------------------------------------------------------------
+
+
+def _s1_with_heavy_stick(mass: float) -> dict:
+    with open(SCENARIOS / f"{S1}.yaml", encoding="utf-8") as stream:
+        scenario = yaml.safe_load(stream)
+    xml = (CONFIG / "objects" / "stick.urdf").read_text(encoding="utf-8")
+    assert '<mass value="1"/>' in xml
+    scenario["entities"]["stick"]["model"] = {"urdf": xml.replace(
+        '<mass value="1"/>', f'<mass value="{mass:g}"/>')}
+    scenario["name"] = "s1_heavy_stick"
+    return scenario
+
+
+def test_stick_too_heavy_is_not_solved():
+    system = _system(_library(), _s1_with_heavy_stick(2000.0))
+    assert system.entities["stick"].mass == pytest.approx(2000.0)
+    started = time.perf_counter()
+    result = PostureGenerator(system).solve({
+        "system": system.scenario, "contacts": ["C1", "C2"],
+        "options": {"time_limit_s": 8.0}})
+    elapsed = time.perf_counter() - started
+    assert result["status"] in ("infeasible", "iteration_limit"), result["status"]
+    # a non-solved result is still a well-formed result
+    schema = [v for v in verify_posture(result, MODEL_DIRS, require_solved=False)
+              if v.startswith(("[schema]", "[finite]"))]
+    assert schema == [], schema
+    print(f"heavy stick: status {result['status']}, ipopt {result['solver']['ipopt_status']} "
+          f"({result['solver']['ipopt_message']}), {elapsed:.2f} s")
+
+
+def test_time_limit():
+    """0.05 s is about ten Ipopt iterations: not enough for s1's two-arm posture.
+
+    The generator reports a point that is feasible when the deadline strikes as "solved" (not
+    optimal); whether ten iterations reach one depends on the machine's speed, so that outcome is
+    accepted only if the posture really verifies.
+    """
+    started = time.perf_counter()
+    result = generator(S1).solve({"scenario": S1, "contacts": ["C1", "C2"],
+                                  "options": {"time_limit_s": 0.05}})
+    elapsed = time.perf_counter() - started
+    assert result["solver"]["time_s"] < 1.0
+    assert elapsed < 1.5
+    if result["status"] != "time_limit":
+        assert result["status"] == "solved", result["status"]
+        assert result["solver"].get("optimal") is False
+        assert_verified(result)
+
+
+def test_time_limit_too_short_for_any_iterate():
+    started = time.perf_counter()
+    result = generator(S1).solve({"scenario": S1, "contacts": ["C1", "C2"],
+                                  "options": {"time_limit_s": 0.002}})
+    assert result["status"] == "time_limit"
+    assert result["solver"]["time_s"] < 1.0
+    assert time.perf_counter() - started < 1.5
