@@ -199,25 +199,28 @@ class StaticTorques:
         lin, ang = kin.columns[:3].T, kin.columns[3:].T     # nv x 3: world twist of each dof
         mask = self.system.support_mask
         for contact in self.contacts:
-            bodies = [(j, s) for j, s in ((contact.a.joint_id, 1.0), (contact.b.joint_id, -1.0)) if j]
-            if not bodies:
+            # A receives -f and B +f at the same points: tau gains (J_A - J_B)^T f, so one signed
+            # row selector covers both bodies (dofs moving both cancel, as they should).
+            sign = mask[contact.a.joint_id].astype(float) - mask[contact.b.joint_id]
+            if contact.a.joint_id == 0:
+                sign = -mask[contact.b.joint_id].astype(float)
+            if contact.b.joint_id == 0:
+                sign = mask[contact.a.joint_id].astype(float)
+            if not sign.any():
                 continue  # environment against environment: no dofs
-            wrench = np.zeros(6)                              # sum of (f, p x f), A's side
-            for k, point in enumerate(contact_points(kin, contact)):
-                cols = self.layout.force(contact.id, k)
-                force = x[cols]
-                wrench += np.concatenate([force, np.cross(point, force)])
-                point_columns = lin + ang @ skew(point)          # velocity of the point per dof
-                dpoint = kin.point_jacobian(contact.a.joint_id, point)
-                for joint_id, sign in bodies:
-                    rows = mask[joint_id]
-                    values[rows] += sign * (point_columns[rows] @ force)
-                    jac[rows, cols] += sign * point_columns[rows]
-                    # the application point moves with A
-                    jac[rows, :nv] += sign * (ang[rows] @ skew(force).T) @ dpoint
-            for joint_id, sign in bodies:
-                rows = mask[joint_id]
-                jac[rows, :nv] += sign * self._twist_turn(lin, ang, wrench)[rows]
+            points = contact_points(kin, contact)                        # 4 x 3
+            forces = x[self.layout.forces(contact.id)].reshape(4, 3)
+            # velocity of each contact point per dof: v_i + w_i x p (4 x nv x 3)
+            point_columns = lin[None] + np.cross(ang[None], points[:, None, :])
+            values += sign * np.einsum("kij,kj->i", point_columns, forces)
+            jac[:, self.layout.forces(contact.id)] += (
+                sign[:, None, None] * point_columns.transpose(1, 0, 2)).reshape(nv, 12)
+            # the application points are corners of A and move with it
+            point_motion = point_columns.transpose(0, 2, 1) * mask[contact.a.joint_id]   # 4x3xnv
+            turn = np.cross(forces[:, None, :], ang[None])                              # 4xnvx3
+            jac[:, :nv] += sign[:, None] * np.einsum("kia,kaj->ij", turn, point_motion)
+            wrench = np.concatenate([forces.sum(0), np.cross(points, forces).sum(0)])
+            jac[:, :nv] += sign[:, None] * self._twist_turn(lin, ang, wrench)
         return values, jac
 
     def _twist_turn(self, lin, ang, wrench):

@@ -16,7 +16,7 @@ from .spatial import FLIP_X, pose_to_se3, rot_z
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
 DEFAULT_REGULARIZATION = 1e-3
-DEFAULT_OPTIONS = {"max_iterations": 150, "time_limit_s": 10.0, "tolerance": 1e-6,
+DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None}
 ACTIVATION_DISTANCE = 0.3
 MAX_COLLISION_ROUNDS = 4
@@ -35,6 +35,7 @@ class _Problem:
     def __init__(self, contacts, fixed, goal, candidates, margin, options, deadline):
         self.contacts, self.fixed, self.goal = contacts, fixed, goal
         self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
+        self.max_iterations = int(options["max_iterations"])
 
 
 class _Phase:
@@ -84,8 +85,13 @@ class PostureGenerator:
         feasibility = {"object_distance": 0.0, "torque": 0.0,
                        "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
         phase1 = self._solve_phase(problem, q_ref, x, active, feasibility)
+        if phase1.status == "iteration_limit":
+            # A local solver never proves infeasibility; a whole iteration budget without one
+            # point that satisfies every constraint is our verdict that none is within reach.
+            phase1.status = "infeasible"
         final = phase1
         if phase1.status == "solved":
+            problem.max_iterations = int(options["optimization_iterations"])
             phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
                                        phase1.active, weights, keep_best=True)
             final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
@@ -113,7 +119,7 @@ class PostureGenerator:
                 if outcome.nlp is None:  # out of time before the first run: report the start
                     outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
-            x, info = self._run_ipopt(nlp, x, problem.options, remaining)
+            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining)
             outcome.iterations += nlp.iterations
             outcome.info = info
             if keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
@@ -254,7 +260,7 @@ class PostureGenerator:
         return [p for p in candidates if p not in active and pair_distance(
             self.system, nlp.kin, *p, self._request, self._result)[0] < margin - 1e-7]
 
-    def _run_ipopt(self, nlp, x0, options, time_limit):
+    def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit):
         problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,
                                   cl=nlp.cl, cu=nlp.cu)
         problem.add_option("print_level", int(options.get("print_level", 0)))
@@ -264,7 +270,7 @@ class PostureGenerator:
         # seed scenarios they converged in a third of the iterations BFGS needed.
         problem.add_option("limited_memory_update_type", "sr1")
         problem.add_option("limited_memory_max_history", 10)
-        problem.add_option("max_iter", int(options["max_iterations"]))
+        problem.add_option("max_iter", int(max_iterations))
         problem.add_option("max_cpu_time", float(time_limit))
         nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
         problem.add_option("tol", float(options["tolerance"]))
@@ -281,6 +287,9 @@ class PostureGenerator:
         problem.add_option("bound_frac", 1e-6)
         for key, value in EXTRA_IPOPT_OPTIONS.items():
             problem.add_option(key, value)
+        # The goal term can start in the thousands (a goal metres away, weight 100): scale the
+        # objective to order one at the start so that it does not swamp the constraints.
+        nlp.objective_scale = 1.0 / max(1.0, abs(nlp.objective(np.clip(x0, nlp.lb, nlp.ub))))
         obj_scale, x_scale, g_scale = nlp.scaling()
         problem.set_problem_scaling(obj_scale, x_scale, g_scale)
         problem.add_option("nlp_scaling_method", "user-scaling")

@@ -46,6 +46,7 @@ class PostureNLP:
         ).astype(int) if contacts else np.zeros(0, int)
         self.force_unit = self._force_unit()
         self._cached_x = None
+        self.objective_scale = 1.0
         self.iterations = 0
         self.deadline = float("inf")
 
@@ -180,7 +181,7 @@ class PostureNLP:
                 g_scale.append(1.0 / unit)
             else:
                 g_scale.append(np.full(block.size, 10.0))
-        return 1.0, x_scale, np.concatenate(g_scale) if g_scale else np.zeros(0)
+        return self.objective_scale, x_scale, np.concatenate(g_scale) if g_scale else np.zeros(0)
 
     # --- checks --------------------------------------------------------------------------------
     def max_violation(self, x) -> float:
