@@ -16,7 +16,7 @@ from .spatial import FLIP_X, pose_to_se3, rot_z
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
 DEFAULT_REGULARIZATION = 1e-3
-DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "time_limit_s": 10.0, "tolerance": 1e-6,
+DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None}
 ACTIVATION_DISTANCE = 0.3
 MAX_COLLISION_ROUNDS = 4
@@ -73,10 +73,6 @@ class PostureGenerator:
         started = time.perf_counter()
         deadline = started + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
-        q_ref = self._seat_free_entities(q_ref, contacts, fixed)
-        kin0 = Kinematics(system, q_ref, np.zeros(system.model.nv))
-        active = self._near_pairs(kin0, candidates, margin)
-        x = self._initial_point(kin0, contacts, fixed)
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
         # Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
         # solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
@@ -84,7 +80,16 @@ class PostureGenerator:
         # quasi-Newton run that does not settle still returns a valid, improved posture.
         feasibility = {"object_distance": 0.0, "torque": 0.0,
                        "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
-        phase1 = self._solve_phase(problem, q_ref, x, active, feasibility)
+        phase1 = None
+        for start in self._starts(q_ref, int(options["restarts"])):
+            attempt = self._solve_phase(problem, *self._starting_point(start, contacts, fixed,
+                                                                        candidates, margin),
+                                        feasibility)
+            if phase1 is not None:
+                attempt.iterations += phase1.iterations
+            phase1 = attempt
+            if attempt.status in ("solved", "time_limit"):
+                break
         if phase1.status == "iteration_limit":
             # A local solver never proves infeasibility; a whole iteration budget without one
             # point that satisfies every constraint is our verdict that none is within reach.
@@ -104,6 +109,17 @@ class PostureGenerator:
                   "collision_pairs_checked": len(candidates),
                   "collision_pairs_constrained": len(final.active)}
         return build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+
+    def _starts(self, q_ref, restarts):
+        """The requested initial guess, then (multi-start) the scenario's own initial guess."""
+        yield q_ref
+        if restarts > 0 and not np.allclose(q_ref, self.system.q_default):
+            yield self.system.q_default
+
+    def _starting_point(self, q, contacts, fixed, candidates, margin):
+        q = self._seat_free_entities(q, contacts, fixed)
+        kin = Kinematics(self.system, q, np.zeros(self.system.model.nv))
+        return q, self._initial_point(kin, contacts, fixed), self._near_pairs(kin, candidates, margin)
 
     def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False):
         """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
