@@ -1,0 +1,110 @@
+"""Posture generator benchmark: solve time and success rate of the library.
+
+Problems: every posture of the three seed scenarios' expected plans from the scenario's initial
+guess (warm-started along the plan, as the planner does), and the one-platform problems from
+random initial guesses within the joint limits. Each solved posture is re-verified independently
+(tests/support/verify_posture.py); a posture counts as a success only if it verifies.
+
+    python bench/bench_posture.py [--random 40] [--seed 1]
+
+Writes bench/results/posture_generator.json. The ROS round trip is measured by
+bench/bench_posture_service.py.
+"""
+import argparse
+import time
+
+import numpy as np
+
+from common import CONFIG, summary, write
+from posture_generator.core import ModelLibrary, PostureGenerator, System
+from tests.support.verify_posture import verify_posture
+
+PLANS = {
+    "seed_s1_one_platform": [["C1"], ["C1", "C2"], ["C2"]],
+    "seed_s2_two_platforms": [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"], ["C4"]],
+    "seed_s3_swapped": [["C1"], ["C1", "C4"], ["C4"]],
+}
+RANDOM_SETS = [["C1"], ["C1", "C2"], ["C2"]]
+
+
+def warm_start(previous, contacts):
+    return {"initial_guess": {name: {"joints": e["joints"], "base": e["base"]}
+                              for name, e in previous["entities"].items()},
+            "fixed_locations": {c["id"]: c["location"] for c in previous["contacts"]
+                                if c["id"] in contacts}}
+
+
+def run_one(generator, request):
+    started = time.perf_counter()
+    result = generator.solve(request)
+    elapsed = time.perf_counter() - started
+    verified = result["status"] == "solved" and not verify_posture(result, [str(CONFIG)])
+    return result, elapsed, verified
+
+
+def random_guess(system, rng):
+    model, guess = system.model, {}
+    for name, entity in system.entities.items():
+        if entity.actuated_joints:
+            guess[name] = {"joints": {
+                joint: float(rng.uniform(model.lowerPositionLimit[model.joints[j].idx_q],
+                                         model.upperPositionLimit[model.joints[j].idx_q]))
+                for joint, j in entity.actuated_joints}}
+    return guess
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--random", type=int, default=40, help="random-guess problems per set")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
+    records = []
+    for scenario, plan in PLANS.items():
+        generator = PostureGenerator(System(library.load_scenario(scenario), library))
+        previous = None
+        for contacts in plan:
+            request = {"contacts": contacts, **(warm_start(previous, contacts) if previous else {})}
+            result, elapsed, verified = run_one(generator, request)
+            records.append({"scenario": scenario, "contacts": contacts, "start": "plan",
+                            "status": result["status"], "verified": verified, "time_s": elapsed,
+                            "iterations": result["solver"]["iterations"]})
+            previous = result if result["status"] == "solved" else previous
+            print(f"{scenario:24s} {str(contacts):18s} plan    {result['status']:10s} {elapsed*1000:7.1f} ms")
+    rng = np.random.default_rng(args.seed)
+    scenario = "seed_s1_one_platform"
+    system = System(library.load_scenario(scenario), library)
+    generator = PostureGenerator(system)
+    for contacts in RANDOM_SETS:
+        for _ in range(args.random):
+            request = {"contacts": contacts, "initial_guess": random_guess(system, rng)}
+            result, elapsed, verified = run_one(generator, request)
+            records.append({"scenario": scenario, "contacts": contacts, "start": "random",
+                            "status": result["status"], "verified": verified, "time_s": elapsed,
+                            "iterations": result["solver"]["iterations"]})
+        print(f"{scenario:24s} {str(contacts):18s} random x{args.random} done")
+    write("posture_generator", {"command": "python bench/bench_posture.py", "figures": figures(records),
+                                "records": records})
+
+
+def figures(records):
+    def group(predicate):
+        chosen = [r for r in records if predicate(r)]
+        return {"problems": len(chosen),
+                "success_rate": sum(r["verified"] for r in chosen) / max(len(chosen), 1),
+                "time_s": summary([r["time_s"] for r in chosen]),
+                "iterations": summary([r["iterations"] for r in chosen])}
+    return {
+        "all": group(lambda r: True),
+        "plan_postures": group(lambda r: r["start"] == "plan"),
+        "random_guesses": group(lambda r: r["start"] == "random"),
+        "one_platform_two_contacts": group(
+            lambda r: r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2),
+        "one_platform_two_contacts_random": group(
+            lambda r: r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2
+            and r["start"] == "random"),
+    }
+
+
+if __name__ == "__main__":
+    main()
