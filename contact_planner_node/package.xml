@@ -12,6 +12,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>posture_generator</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>contact_planning_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -13,18 +13,19 @@ from .errors import RequestError
 
 
 def schema_dir() -> Path:
-    """The installed schemas (ament index), or the source tree's when running from a checkout."""
+    """The schemas of the source checkout when running from one, else the installed copy.
+
+    The source tree wins because the installed schemas are copies made at build time and go
+    stale when a schema is edited without rebuilding.
+    """
     override = os.environ.get("CONTACT_PLANNING_SCHEMA_DIR")
     if override:
         return Path(override)
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory("contact_planning_interfaces")) / "schemas"
-        if installed.is_dir():
-            return installed
-    except Exception:  # not built or no ament index: fall back to the source tree
-        pass
-    return Path(__file__).resolve().parents[3] / "msgs_schemas" / "schemas"
+    source = Path(__file__).resolve().parents[3] / "msgs_schemas" / "schemas"
+    if source.is_dir():
+        return source
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory("contact_planning_interfaces")) / "schemas"
 
 
 @functools.lru_cache(maxsize=None)

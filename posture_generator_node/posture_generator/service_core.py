@@ -1,0 +1,269 @@
+"""What the SolvePosture service does, without ROS: JSON text in, (success, code, message, JSON) out.
+
+The node (posture_generator_node.py) is a thin shell around :class:`PostureService`, so that
+everything a request can get wrong is tested here and on the wire alike.
+
+Contract of :meth:`PostureService.handle` (the fields of the SolvePosture response):
+
+* ``success`` is True iff the request was valid and the solver ran to a status: the posture
+  result is in ``result_json`` and its ``status`` says whether the posture is feasible
+  (``solved``) or not (``infeasible``, ``iteration_limit``, ``time_limit``, ``solver_error``).
+  ``error_code`` is then empty.
+* ``success`` is False when the request was refused or the node failed: ``error_code`` is one of
+  the codes of ``posture_generator.core.errors`` (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
+  UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT,
+  UNKNOWN_LINK, SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO,
+  REQUEST_TOO_LARGE, INTERNAL_ERROR), ``message`` is ``"<field>: <what is wrong>"`` and
+  ``result_json`` is empty.
+
+Nothing a request contains can crash the service: unexpected exceptions become INTERNAL_ERROR.
+"""
+from __future__ import annotations
+
+import collections
+import hashlib
+import json
+import logging
+import math
+import os
+import threading
+import traceback
+from pathlib import Path
+
+from .core import ModelLibrary, PostureGenerator, RequestError, System
+from .core import errors
+from .core.schemas import validate
+
+DEFAULT_MAX_REQUEST_BYTES = 1_000_000
+DEFAULT_CACHE_SIZE = 8
+
+_log = logging.getLogger(__name__)
+
+_CONSTANTS = ("-Infinity", "Infinity", "NaN")
+
+
+# --------------------------------------------------------------------------------------------
+# Where relative directories are resolved (shared with the planner's node)
+# --------------------------------------------------------------------------------------------
+ROOT_ENV = "CONTACT_PLANNING_ROOT"
+
+
+def project_root() -> Path:
+    """The directory that relative model/scenario directories are resolved against.
+
+    $CONTACT_PLANNING_ROOT (set by env.sh) if set; else the repository this module runs from
+    (a checkout, or a colcon --symlink-install of it) when it has a config/ directory; else the
+    current directory.
+    """
+    env = os.environ.get(ROOT_ENV)
+    if env:
+        return Path(env).expanduser().resolve()
+    checkout = Path(__file__).resolve().parents[2]
+    if (checkout / "config").is_dir():
+        return checkout
+    return Path.cwd().resolve()
+
+
+def resolve_dirs(dirs) -> list:
+    """Absolute paths of `dirs` (strings; relative ones against project_root(); '~' expanded)."""
+    root = project_root()
+    out = []
+    for d in dirs:
+        if not isinstance(d, str) or not d.strip():
+            continue
+        path = Path(d.strip()).expanduser()
+        out.append(str(path if path.is_absolute() else (root / path).resolve()))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# JSON text -> dict, strictly (shared with the planner's service)
+# --------------------------------------------------------------------------------------------
+def parse_json_request(text, max_bytes: int, field: str = "problem_json"):
+    """Parse a request's JSON text: size limit, strict JSON (no NaN/Infinity), an object.
+
+    Raises RequestError: REQUEST_TOO_LARGE, INVALID_JSON (with line and column), NOT_FINITE
+    (NaN, Infinity, or a number too large for a double, naming the JSON path and position).
+    """
+    if not isinstance(text, str):
+        raise RequestError(errors.INVALID_JSON, field, "must be a JSON string")
+    size = len(text.encode("utf-8", errors="surrogatepass"))
+    if max_bytes and size > max_bytes:
+        raise RequestError(errors.REQUEST_TOO_LARGE, field,
+                           f"request is {size} bytes, the limit is {max_bytes} bytes")
+    if not text.strip():
+        raise RequestError(errors.INVALID_JSON, field, "empty request: expected a JSON object")
+    try:
+        # NaN / Infinity / -Infinity are not JSON (RFC 8259) but Python accepts them: they are
+        # parsed to a marker float here and reported below with their path and position.
+        value = json.loads(text, parse_constant=lambda name: float("nan") if name == "NaN"
+                           else float(name.replace("Infinity", "inf")))
+    except json.JSONDecodeError as exc:
+        raise RequestError(errors.INVALID_JSON, field,
+                           f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno} "
+                           f"(char {exc.pos})") from None
+    except (ValueError, RecursionError) as exc:
+        raise RequestError(errors.INVALID_JSON, field, f"not valid JSON: {exc}") from None
+    path = _first_non_finite(value, "")
+    if path is not None:
+        where = _constant_position(text)
+        where = f" at line {where[0]} column {where[1]}" if where else ""
+        raise RequestError(errors.NOT_FINITE, path or "(root)",
+                           f"non-finite number{where}: JSON numbers must be finite "
+                           "(NaN, Infinity and numbers beyond the double range are refused)")
+    if not isinstance(value, dict):
+        raise RequestError(errors.SCHEMA_VIOLATION, "(root)",
+                           f"expected a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _first_non_finite(value, path):
+    """JSON-pointer-like path ('weights/torque') of the first non-finite float, else None."""
+    stack = [(value, path)]
+    while stack:
+        item, where = stack.pop()
+        if isinstance(item, float):
+            if not math.isfinite(item):
+                return where
+        elif isinstance(item, dict):
+            stack.extend((v, f"{where}/{k}" if where else str(k))
+                         for k, v in reversed(list(item.items())))
+        elif isinstance(item, list):
+            stack.extend((v, f"{where}/{i}" if where else str(i))
+                         for i, v in reversed(list(enumerate(item))))
+    return None
+
+
+def _constant_position(text):
+    """(line, column) of the first NaN/Infinity token or overflowing number outside strings."""
+    i, n, in_string = 0, len(text), False
+    while i < n:
+        c = text[i]
+        if in_string:
+            if c == "\\":
+                i += 2
+                continue
+            if c == '"':
+                in_string = False
+        elif c == '"':
+            in_string = True
+        elif c in "-NI0123456789":
+            if any(text.startswith(tok, i) for tok in _CONSTANTS):
+                return _line_col(text, i)
+            j = i
+            while j < n and text[j] in "+-0123456789.eE":
+                j += 1
+            if j > i:
+                try:
+                    if not math.isfinite(float(text[i:j])):
+                        return _line_col(text, i)
+                except ValueError:
+                    pass
+                i = j
+                continue
+        i += 1
+    return None
+
+
+def _line_col(text, index):
+    line = text.count("\n", 0, index) + 1
+    return line, index - (text.rfind("\n", 0, index) + 1) + 1
+
+
+def canonical_json(value) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+# --------------------------------------------------------------------------------------------
+# The service
+# --------------------------------------------------------------------------------------------
+class PostureService:
+    """SolvePosture without ROS. One instance per node; `handle` is thread-safe (serialised)."""
+
+    def __init__(self, model_dirs, scenario_dirs, max_request_bytes=DEFAULT_MAX_REQUEST_BYTES,
+                 cache_size=DEFAULT_CACHE_SIZE):
+        self.library = ModelLibrary(model_dirs=list(model_dirs), scenario_dirs=list(scenario_dirs))
+        self.max_request_bytes = int(max_request_bytes)
+        self.cache_size = max(1, int(cache_size))
+        self._generators: collections.OrderedDict = collections.OrderedDict()
+        self._lock = threading.Lock()
+        self.stats = collections.Counter()
+
+    # --- public --------------------------------------------------------------------------------
+    def handle(self, problem_json):
+        """(success, error_code, message, result_json); see the module docstring."""
+        with self._lock:
+            try:
+                request = parse_json_request(problem_json, self.max_request_bytes)
+                validate(request, "solve_posture_request")
+                generator = self._generator_for(request)
+                result = generator.solve(request)
+                text = self._dump_result(result)
+            except RequestError as exc:
+                self.stats["refused"] += 1
+                self.stats[exc.code] += 1
+                return False, exc.code, _message(exc), ""
+            except Exception as exc:  # never let a request crash the node
+                self.stats["internal_error"] += 1
+                _log.error("internal error while solving a posture request:\n%s",
+                           traceback.format_exc())
+                return (False, errors.INTERNAL_ERROR,
+                        f"internal error: {type(exc).__name__}: {exc}", "")
+            self.stats["solved" if result.get("status") == "solved" else "not_solved"] += 1
+            return True, "", f"status {result.get('status')}", text
+
+    def cached_systems(self) -> list:
+        with self._lock:
+            return list(self._generators)
+
+    # --- internals -----------------------------------------------------------------------------
+    def _generator_for(self, request) -> PostureGenerator:
+        if "system" in request:
+            scenario = request["system"]
+            # Already checked as part of the request (its `system` refers to the scenario
+            # schema); checked again on its own so that a message names `system/...` even if
+            # the request schema changes. Model paths are resolved by the ModelLibrary: only
+            # relative paths inside the configured model directories.
+            validate(scenario, "scenario", where="system")
+            key = ("system", hashlib.sha256(canonical_json(scenario).encode()).hexdigest())
+        else:
+            key = ("scenario", request["scenario"])
+            scenario = None
+        generator = self._generators.get(key)
+        if generator is not None:
+            self._generators.move_to_end(key)
+            self.stats["cache_hits"] += 1
+            return generator
+        self.stats["cache_misses"] += 1
+        if scenario is None:
+            scenario = self.library.load_scenario(request["scenario"])
+        system = _with_field_prefix(lambda: System(scenario, self.library),
+                                    "system" if "system" in request else "")
+        generator = PostureGenerator(system)
+        self._generators[key] = generator
+        while len(self._generators) > self.cache_size:
+            self._generators.popitem(last=False)
+        return generator
+
+    @staticmethod
+    def _dump_result(result) -> str:
+        try:
+            return json.dumps(result, allow_nan=False)
+        except ValueError:
+            path = _first_non_finite(result, "")
+            raise RequestError(errors.INTERNAL_ERROR, f"result/{path}",
+                               "the solver produced a non-finite number") from None
+
+
+def _with_field_prefix(build, prefix):
+    """Run build(); RequestErrors about an inline system get their field prefixed 'system/'."""
+    try:
+        return build()
+    except RequestError as exc:
+        if prefix and exc.field and not exc.field.startswith(prefix + "/"):
+            raise RequestError(exc.code, f"{prefix}/{exc.field}", exc.message) from None
+        raise
+
+
+def _message(exc: RequestError) -> str:
+    return f"{exc.field}: {exc.message}" if exc.field else exc.message
