@@ -38,6 +38,8 @@ setup(
     entry_points={
         'console_scripts': [
             'contact_planner_node = contact_planner.contact_planner_node:main',
+            'replay = contact_planner.replay:main',
+            'render = contact_planner.render:main',
         ],
     },
 )

@@ -1,0 +1,118 @@
+"""A recorder killed with SIGKILL leaves every chunk written before the kill readable; SIGTERM
+handled by closing the recorder (from a signal handler, even in the middle of a write) leaves a
+finished file."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from contact_planner.recording import iter_messages
+
+WRITER = textwrap.dedent("""
+    import json, signal, sys, time
+    from std_msgs.msg import String
+    from contact_planner.recording import PlanRecorder
+
+    directory, mode = sys.argv[1], sys.argv[2]
+    recorder = PlanRecorder(directory, "crash " + mode, chunk_messages=10, flush_interval_s=3600)
+    print("PATH", recorder.path, flush=True)
+    if mode == "sigterm":
+        def on_term(signum, frame):
+            recorder.close()          # may land in the middle of record(): closes right after
+            sys.exit(0)
+        signal.signal(signal.SIGTERM, on_term)
+    chunks, i = 0, 0
+    while True:
+        payload = json.dumps({"seq": i, "pad": "x" * (i % 50)})
+        recorder.record("/contact_planner/events", "std_msgs/msg/String", String(data=payload),
+                        {"depth": 1000}, 1_000_000_000 + i)
+        i += 1
+        if recorder.chunks_written != chunks:
+            chunks = recorder.chunks_written
+            print("FLUSHED", chunks * 10, flush=True)
+        if mode == "pending" and i == 35:
+            print("IDLE", i, flush=True)
+            time.sleep(600)
+        if mode == "sigterm" and i % 10 == 0:
+            print("WROTE", i, flush=True)
+""")
+
+
+def _start(tmp_path, mode):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(tmp_path), mode],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    first = proc.stdout.readline().split()
+    assert first and first[0] == "PATH", proc.stderr.read()
+    return proc, first[1]
+
+
+def _read_until(proc, predicate, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        last = line.split()
+        if predicate(last):
+            return last
+    proc.kill()
+    pytest.fail(f"writer did not get there (last line {last}): {proc.stderr.read()[-2000:]}")
+
+
+def _recovered(path):
+    return [m.msg["seq"] for m in iter_messages(path, strict=False)]
+
+
+def test_sigkill_with_a_pending_chunk_loses_only_that_chunk(tmp_path):
+    proc, path = _start(tmp_path, "pending")
+    try:
+        _read_until(proc, lambda words: words[0] == "IDLE")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    # 35 written, 3 chunks of 10 flushed, 5 in the chunk being filled: lost
+    assert _recovered(path) == list(range(30))
+
+
+def test_sigkill_while_writing_keeps_every_flushed_chunk(tmp_path):
+    proc, path = _start(tmp_path, "running")
+    try:
+        words = _read_until(proc, lambda w: w[0] == "FLUSHED" and int(w[1]) >= 300)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)   # at once: the writer is in the middle of writing
+        proc.wait(timeout=30)
+    flushed = int(words[1])
+    recovered = _recovered(path)
+    assert len(recovered) >= flushed
+    assert recovered == list(range(len(recovered)))      # a clean prefix, in order
+    assert len(recovered) % 10 == 0                       # whole chunks only
+    # the unfinished file has no summary: the strict (indexed) read does not pass silently
+    with open(path, "rb") as stream, pytest.raises(Exception):
+        list(make_reader(stream).iter_messages())
+
+
+def test_sigterm_handler_closing_the_recorder_leaves_a_finished_file(tmp_path):
+    proc, path = _start(tmp_path, "sigterm")
+    try:
+        _read_until(proc, lambda w: w[0] == "WROTE" and int(w[1]) >= 200)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0, proc.stderr.read()[-2000:]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        seqs = [int(m.data[8:].decode("utf-8", "replace").split(",")[0].split(":")[1])
+                for _, _, m in reader.iter_messages(log_time_order=False)]
+    assert summary is not None and summary.statistics.message_count == len(seqs) >= 200
+    assert seqs == list(range(len(seqs)))
+    assert [m.msg["seq"] for m in iter_messages(path)] == seqs
