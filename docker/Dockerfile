@@ -25,12 +25,15 @@ WORKDIR /opt/contact_planning
 # setup.sh steps 2-3: the venv and requirements.txt, in a layer of their own so that a change of
 # the sources reuses it. The venv is isolated (no --system-site-packages): the image's own ROS
 # Python packages are built against Ubuntu's numpy 1.26 and must not meet the pinned numpy 2.
+# requirements.txt includes example-robot-data (the Panda and UR5 of panda_ur5_box_handover; the
+# scenarios use the copies in config/example-robot-data/, which step 5 checks against it).
 COPY requirements.txt ./
 RUN python3 -m venv .venv \
  && .venv/bin/python -m pip install --no-cache-dir -r requirements.txt
 
-# setup.sh step 4, by setup.sh itself: apt and pip find everything in place (pip only checks),
-# then colcon builds ros2_ws against the wheels and the interfaces are import-checked.
+# setup.sh steps 4-5, by setup.sh itself: apt and pip find everything in place (pip only checks),
+# then colcon builds ros2_ws against the wheels, the interfaces are import-checked and the robot
+# copies are compared with the example-robot-data wheel.
 COPY . .
 RUN bash scripts/setup.sh --no-apt
 

@@ -7,6 +7,9 @@
 #   3. pip install -r requirements.txt (skipped while .venv/.requirements.stamp matches)
 #   4. colcon build of ros2_ws (skipped while ros2_ws/install/.build.stamp matches a hash of the
 #      ROS packages' sources and manifests; Python sources are symlinked, edits need no build)
+#   5. check that config/example-robot-data (the robots the scenarios use, committed copies) is
+#      byte-identical to the installed example-robot-data wheel (a warning if not: refresh it
+#      with config/example-robot-data/update_from_wheel.py)
 #
 # Works as root or with passwordless sudo, interactively or in CI (no stdin).
 # Options: --force (ignore the stamps), --no-apt (skip step 1).
@@ -23,7 +26,7 @@ for arg in "$@"; do
   case "$arg" in
     --force) FORCE=1 ;;
     --no-apt) APT=0 ;;
-    -h|--help) sed -n '2,14p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,16p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "setup.sh: unknown argument: $arg" >&2; exit 2 ;;
   esac
 done
@@ -196,6 +199,16 @@ else
   ws_status="built"
 fi
 step_done "colcon" "$ws_status"
+
+# ---------------------------------------------------------------------------------------------
+# 5. Robot models from example-robot-data
+# ---------------------------------------------------------------------------------------------
+if "${VENV}/bin/python" "${ROOT}/config/example-robot-data/update_from_wheel.py" --check; then
+  erd_status="config/example-robot-data matches the wheel"
+else
+  erd_status="WARNING: config/example-robot-data differs from the installed wheel (see above)"
+fi
+step_done "robots" "$erd_status"
 
 total="$(awk -v a="$T0" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }')"
 log "done in ${total}s (source env.sh to use it)"

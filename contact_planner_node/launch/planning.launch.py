@@ -10,13 +10,25 @@ posture_generator, posture_generator_2, ... and serve /<name>/solve_posture; eac
 values of the posture_generator section (passed by name, so renamed nodes get them too). The
 planner finds them by type (unless the params file lists posture_services).
 
-Arguments:
-  num_generators  number of posture generator nodes (default 1)
-  scenario_dirs   comma-separated scenario directories for every node (the scenario_dirs
-                  parameter; default: the params files' value)
-  log_level       log level of every node (debug, info, warn, error, fatal; default info)
-  config_dir      the directory holding params/ (default: $CONTACT_PLANNING_ROOT/config, else
-                  the repository this file belongs to)
+Arguments and what they set (ARGUMENTS below is the machine-readable form of this table;
+tests/integration/test_ros_usage.py checks it against the parameters the nodes declare):
+  num_generators  how many posture generator nodes are started (default 1); launch-only
+  scenario_dirs   comma-separated scenario directories: the `scenario_dirs` parameter of every
+                  node (default: empty = the params files' value)
+  log_level       `--ros-args --log-level` of every node (debug, info, warn, error, fatal;
+                  default info); a ROS argument, not a parameter
+  config_dir      the directory whose params/posture_generator.yaml and params/contact_planner.yaml
+                  give every other parameter (default: $CONTACT_PLANNING_ROOT/config, else the
+                  repository this file belongs to); launch-only
+Every other parameter comes from the params files: edit them, or pass config_dir:=<your copy>.
+
+Without `ros2 launch` (no launch_ros, e.g. the PyPI wheels), the same nodes with the same
+parameter files (what scripts/demo.sh and the tests run), one generator:
+    source env.sh
+    python -m posture_generator.posture_generator_node --ros-args \
+        --params-file config/params/posture_generator.yaml &
+    python -m contact_planner.contact_planner_node --ros-args \
+        --params-file config/params/contact_planner.yaml
 """
 import os
 from pathlib import Path
@@ -26,6 +38,19 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+
+# Launch argument -> (the nodes whose parameter it sets, the parameter); None: it sets no
+# parameter. A literal, so that a test can read it without launch installed. An argument that
+# sets a parameter defaults to "" (= the params file's value). A planner `recording_dir`
+# parameter, once declared, gets its argument here: "recording_dir": (("contact_planner",),
+# "recording_dir"), plus its DeclareLaunchArgument below.
+ARGUMENTS = {
+    "num_generators": None,  # the number of posture_generator nodes
+    "scenario_dirs": (("posture_generator", "contact_planner"), "scenario_dirs"),
+    "log_level": None,       # --ros-args --log-level of every node
+    "config_dir": None,      # where params/<node>.yaml are read from
+}
 
 
 def _default_config_dir() -> str:
@@ -50,29 +75,39 @@ def _parameters(config_dir: str, node: str) -> dict:
     return {k: v for k, v in params.items() if v != []}
 
 
+def _directories(text: str) -> list:
+    """A comma-separated list of directories, made absolute (empty: [])."""
+    return [os.path.abspath(d.strip()) for d in text.split(",") if d.strip()]
+
+
 def _nodes(context, *args, **kwargs):
     count = int(LaunchConfiguration("num_generators").perform(context))
     if count < 1:
         raise ValueError("num_generators must be at least 1")
     config_dir = LaunchConfiguration("config_dir").perform(context)
     log_level = LaunchConfiguration("log_level").perform(context)
-    scenario_dirs = [d.strip() for d in
-                     LaunchConfiguration("scenario_dirs").perform(context).split(",") if d.strip()]
 
-    generator_params = _parameters(config_dir, "posture_generator")
-    planner_params = _parameters(config_dir, "contact_planner")
-    if scenario_dirs:
-        scenario_dirs = [os.path.abspath(d) for d in scenario_dirs]
-        generator_params["scenario_dirs"] = scenario_dirs
-        planner_params["scenario_dirs"] = scenario_dirs
+    params = {node: _parameters(config_dir, node)
+              for node in ("posture_generator", "contact_planner")}
+    for argument, target in ARGUMENTS.items():  # arguments that set parameters, when given
+        if target is None:
+            continue
+        nodes, parameter = target
+        text = LaunchConfiguration(argument).perform(context).strip()
+        if not text:
+            continue
+        # `*_dirs`: a comma-separated list of directories; any other: one path
+        value = _directories(text) if parameter.endswith("_dirs") else os.path.abspath(text)
+        for node in nodes:
+            params[node][parameter] = value
 
     names = ["posture_generator"] + [f"posture_generator_{i}" for i in range(2, count + 1)]
     actions = [Node(package="posture_generator", executable="posture_generator_node", name=name,
-                    parameters=[generator_params], ros_arguments=["--log-level", log_level],
-                    output="screen", emulate_tty=True)
+                    parameters=[params["posture_generator"]],
+                    ros_arguments=["--log-level", log_level], output="screen", emulate_tty=True)
                for name in names]
     actions.append(Node(package="contact_planner", executable="contact_planner_node",
-                        name="contact_planner", parameters=[planner_params],
+                        name="contact_planner", parameters=[params["contact_planner"]],
                         ros_arguments=["--log-level", log_level], output="screen",
                         emulate_tty=True))
     return actions

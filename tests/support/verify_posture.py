@@ -216,6 +216,7 @@ class _Entity:
         self._geom_source = (path, xml)
         self._package_dirs = ([str(Path(path).parent)] if path else []) + list(model_dirs)
         self._geom_model = None
+        self._hulls: dict = {}
         self.data = self.model.createData()
         self.base = _pose_to_se3(spec["base"], f"entities.{name}.base", tol, violations)
         # Joints: every model joint but the universe and the free-flyer root.
@@ -322,6 +323,12 @@ class _Entity:
             # Contract: a URDF cylinder is a capsule of the same radius and cylinder length.
             # coal.Capsule(radius, lz) takes the full length of the cylindrical part.
             shape = coal.Capsule(shape.radius, 2.0 * shape.halfLength)
+        elif isinstance(shape, coal.BVHModelBase):
+            # Contract: a URDF mesh collides as its convex hull (coal's Qhull hull of its vertices).
+            if go.name not in self._hulls:
+                shape.buildConvexHull(True, "Qt")
+                self._hulls[go.name] = shape.convex
+            shape = self._hulls[go.name]
         world = self.joint_world(go.parentJoint) * go.placement
         return shape, world
 

@@ -4,7 +4,16 @@ Every entity becomes a subtree of one combined model: fixed robots and environme
 on the universe at their base placement, objects and floating robots hang from a free-flyer joint.
 One model means one call computes all static torques, and the free-flyer rows of those torques are
 exactly the static equilibrium of the unactuated bodies. Names are prefixed "<entity>/".
+
+Collision geometry: URDF `<cylinder>` becomes a capsule (docs/contracts.md), `<box>` and
+`<sphere>` stay as they are, and a `<mesh>` (STL, DAE, OBJ, ... as Pinocchio loads them through
+coal/assimp, with the URDF's `scale`) becomes its convex hull (coal, Qhull), cached per mesh file
+(path, scale, modification time), so a scenario with many meshes, or many Systems of it, computes
+each hull once per process. Every surface must lie on its link: its centre within
+SURFACE_TOLERANCE of the link's collision geometry (INVALID_SCENARIO otherwise).
 """
+import os
+import threading
 from dataclasses import dataclass, field
 
 import coal
@@ -17,6 +26,14 @@ from .spatial import pose_to_se3
 
 KINDS = ("fixed_robot", "floating_robot", "object", "environment")
 FLOATING_KINDS = ("floating_robot", "object")
+# A surface's centre may be at most this far (m) from its link's collision geometry (or, for a
+# link without geometry of its own, from that of the rigid body it is fixed to; for a body without
+# any, from the link's origin).
+SURFACE_TOLERANCE = 0.05
+
+_MESH_LOADER = coal.CachedMeshLoader()  # meshes read once per process (keyed by file and scale)
+_HULLS: dict = {}                       # (mesh path, scale, mtime, size) -> coal.Convex
+_GEOMETRY_LOCK = threading.Lock()
 
 
 @dataclass
@@ -77,6 +94,9 @@ class System:
         self._entity_of_frame: dict[int, str] = {}
         for name, spec in scenario["entities"].items():
             geometry = self._append_entity(name, spec, library, geometry)
+        # by name: appendModel puts the fixed frames of a new model before the others' movable ones
+        self._entity_of_frame = {i: f.name.split("/", 1)[0] for i, f in enumerate(self.model.frames)
+                                 if f.name.split("/", 1)[0] in self.entities}
         self.model.gravity = pin.Motion(np.concatenate(
             [np.asarray(scenario.get("gravity", [0.0, 0.0, -9.81]), float), np.zeros(3)]))
         self.geometries = self._collision_items(geometry)
@@ -102,8 +122,10 @@ class System:
                 model = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
             else:
                 model = pin.buildModelFromXML(xml)
-            geom = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.COLLISION,
-                                               package_dirs=[str(base_dir)] if base_dir else [])
+            with _GEOMETRY_LOCK:
+                geom = pin.buildGeomFromUrdfString(
+                    model, xml, pin.GeometryType.COLLISION,
+                    package_dirs=[str(base_dir)] if base_dir else [], mesh_loader=_MESH_LOADER)
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError on bad URDF
             raise RequestError(errors.INVALID_MODEL, field_name, f"not a valid URDF: {exc}")
         if kind in ("fixed_robot", "environment") and model.nv and kind == "environment":
@@ -113,7 +135,6 @@ class System:
         base = _pose(spec.get("base"), f"entities/{name}/base")
         mount = pin.SE3.Identity() if kind in FLOATING_KINDS else base
         first_new_joint = self.model.njoints
-        first_new_frame = len(self.model.frames)
         self.model, geometry = pin.appendModel(self.model, model, geometry, geom, 0, mount)
         entity = Entity(name, kind, label, base,
                         joint_ids=list(range(first_new_joint, self.model.njoints)),
@@ -123,13 +144,15 @@ class System:
             short = self.model.names[joint_id].split("/", 1)[1]
             if joint.shortname() == "JointModelFreeFlyer":
                 entity.root_joint_id = joint_id
-            elif joint.nv == 1:
+            elif joint.nv == 1 and joint.nq == 1:
                 entity.actuated_joints.append((short, joint_id))
+            elif joint.nv == 1:  # continuous (cos, sin): no limits to bound the NLP with
+                raise RequestError(errors.INVALID_MODEL, field_name,
+                                   f"joint {short!r} is continuous ({joint.shortname()}): make "
+                                   "it revolute with limits (e.g. -2 pi .. 2 pi)")
             else:
                 raise RequestError(errors.INVALID_MODEL, field_name,
                                    f"joint {short!r} of type {joint.shortname()} is not supported")
-        for frame_id in range(first_new_frame, len(self.model.frames)):
-            self._entity_of_frame[frame_id] = name
         self.entities[name] = entity
         return geometry
 
@@ -140,7 +163,8 @@ class System:
             entity, link = frame.name.split("/", 1)
             index = per_link.setdefault(frame.name, 0)
             per_link[frame.name] += 1
-            shape = _as_collision_shape(geom.geometry, f"entities/{entity}/model")
+            shape = _as_collision_shape(geom.geometry, f"entities/{entity}/model",
+                                        geom.meshPath, geom.meshScale)
             items.append(GeometryItem(entity, link, index, geom.parentJoint, geom.placement,
                                       shape, _bounding_radius(shape)))
         return items
@@ -153,10 +177,14 @@ class System:
                                f"unknown entity {entity!r} (known: {', '.join(self.entities)})")
         link_frame = f"{entity}/{spec['link']}"
         if not self.model.existFrame(link_frame, pin.FrameType.BODY):
+            links = sorted(f.name.split("/", 1)[1] for i, f in enumerate(self.model.frames)
+                           if f.type == pin.FrameType.BODY and self._entity_of_frame.get(i) == entity)
             raise RequestError(errors.UNKNOWN_LINK, f"{where}/link",
-                               f"entity {entity!r} has no link {spec['link']!r}")
+                               f"entity {entity!r} has no link {spec['link']!r} "
+                               f"(its links: {', '.join(links)})")
         link = self.model.frames[self.model.getFrameId(link_frame, pin.FrameType.BODY)]
         placement = _pose(spec.get("placement"), f"{where}/placement")
+        self._check_on_link(name, entity, spec["link"], link, placement)
         half = np.asarray(spec["half_extents"], float)
         if half.shape != (2,) or np.any(half <= 0):
             raise RequestError(errors.SCHEMA_VIOLATION, f"{where}/half_extents",
@@ -168,6 +196,32 @@ class System:
             f"{entity}/surface/{name}", link.parentJoint, self.model.getFrameId(link_frame),
             link.placement * placement, pin.FrameType.OP_FRAME))
         return surface
+
+    def _check_on_link(self, name, entity, link_name, link, placement):
+        """The surface's centre must be within SURFACE_TOLERANCE of its link's geometry."""
+        centre = (link.placement * placement).translation  # in the carrying joint's frame
+        own = [g for g in self.geometries if g.entity == entity and g.link == link_name]
+        body = own or [g for g in self.geometries
+                       if g.entity == entity and g.joint_id == link.parentJoint]
+        if body:
+            point = coal.Sphere(1e-9)
+            request, result = coal.DistanceRequest(), coal.DistanceResult()
+            request.enable_signed_distance = True
+            at = coal.Transform3s(np.eye(3), centre)
+            distance = min(coal.distance(point, at, g.shape,
+                                         coal.Transform3s(g.placement.rotation,
+                                                          g.placement.translation),
+                                         request, result) for g in body)
+            what = (f"the collision geometry of link {link_name!r}" if own else
+                    f"the collision geometry of the rigid body link {link_name!r} belongs to")
+        else:
+            distance = float(np.linalg.norm(centre - link.placement.translation))
+            what = f"the origin of link {link_name!r} (which has no collision geometry)"
+        if distance > SURFACE_TOLERANCE:
+            raise RequestError(errors.INVALID_SCENARIO, f"surfaces/{name}/placement",
+                               f"surface {name!r} is off its link: its centre is "
+                               f"{distance:.3f} m from {what}, more than "
+                               f"{SURFACE_TOLERANCE} m (placement is in metres, in the link frame)")
 
     def _contact(self, contact_id, spec) -> Contact:
         names = spec["surfaces"]
@@ -323,16 +377,43 @@ def _prefix_names(model, geom, prefix):
         geom_object.name = f"{prefix}/{geom_object.name}"
 
 
-def _as_collision_shape(shape, field_name):
+def _as_collision_shape(shape, field_name, mesh_path="", mesh_scale=None):
     if isinstance(shape, coal.Cylinder):  # our convention: URDF cylinders are capsules
         return coal.Capsule(shape.radius, 2.0 * shape.halfLength)
     if isinstance(shape, (coal.Box, coal.Sphere, coal.Capsule, coal.Convex)):
         return shape
     if isinstance(shape, coal.BVHModelBase):
-        shape.buildConvexHull(True, "Qt")
-        return shape.convex
+        return _convex_hull(shape, field_name, mesh_path, mesh_scale)
     raise RequestError(errors.INVALID_MODEL, field_name,
                        f"collision geometry {type(shape).__name__} is not supported")
+
+
+def _convex_hull(mesh, field_name, mesh_path, mesh_scale):
+    """The convex hull of a mesh (coal/Qhull), cached per (file, scale, modification time)."""
+    key = None
+    if mesh_path:
+        try:
+            stat = os.stat(mesh_path)
+            scale = tuple(float(v) for v in np.asarray(mesh_scale, float).ravel())
+            key = (str(mesh_path), scale, stat.st_mtime_ns, stat.st_size)
+        except (OSError, TypeError, ValueError):
+            key = None
+    with _GEOMETRY_LOCK:
+        hull = _HULLS.get(key) if key is not None else None
+        if hull is None:
+            if mesh.num_vertices < 4:
+                raise RequestError(errors.INVALID_MODEL, field_name,
+                                   f"mesh {mesh_path!r} has {mesh.num_vertices} vertices: "
+                                   "no volume to collide with")
+            try:
+                mesh.buildConvexHull(True, "Qt")
+            except Exception as exc:  # Qhull refuses flat or degenerate meshes
+                raise RequestError(errors.INVALID_MODEL, field_name,
+                                   f"no convex hull for mesh {mesh_path!r}: {exc}") from None
+            hull = mesh.convex
+            if key is not None:
+                _HULLS[key] = hull
+        return hull
 
 
 def _bounding_radius(shape) -> float:
