@@ -44,7 +44,7 @@ def main():
     processes = started([node, echo], client, [(SolvePosture, "/posture_generator/solve_posture"),
                                                (SolvePosture, "/bench/echo")])
     try:
-        library_s, service_s, echo_s = [], [], []
+        library_s, service_s, echo_s, inside_s = [], [], [], []
         payload = json.dumps({"padding": "x" * 10_000})
         for run in range(args.runs + 1):
             started_at = time.perf_counter()
@@ -55,6 +55,7 @@ def main():
             response = client.call(SolvePosture, "/posture_generator/solve_posture", request)
             srv = time.perf_counter() - started_at
             assert response.success, response.message
+            solve_in_node = json.loads(response.result_json)["solver"]["time_s"]
             started_at = time.perf_counter()
             client.call(SolvePosture, "/bench/echo", SolvePosture.Request(problem_json=payload))
             ech = time.perf_counter() - started_at
@@ -62,12 +63,17 @@ def main():
                 library_s.append(lib)
                 service_s.append(srv)
                 echo_s.append(ech)
+                inside_s.append(srv - solve_in_node)
         overhead = [s - l for s, l in zip(service_s, library_s)]
         figures = {"library_call_s": summary(library_s), "service_call_s": summary(service_s),
                    "service_overhead_s": summary(overhead),
+                   # round trip minus the solve time the node measured around its library call:
+                   # the cost of the service itself (transport, JSON, schema checks, result
+                   # publication), free of the solve-time noise between two processes
+                   "service_overhead_vs_node_solve_s": summary(inside_s),
                    "echo_10kB_round_trip_s": summary(echo_s),
                    "result_bytes": len(response.result_json),
-                   "overhead_over_echo": summary(overhead)["median"] / summary(echo_s)["median"]}
+                   "overhead_over_echo": summary(inside_s)["median"] / summary(echo_s)["median"]}
         write("posture_service", {"command": "python bench/bench_posture_service.py",
                                   "request": REQUEST, "figures": figures})
         print(json.dumps({k: v.get("median", v) if isinstance(v, dict) else v

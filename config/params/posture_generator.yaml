@@ -20,3 +20,14 @@ posture_generator:
     # Service and result topic; "~/" = under the node's name (/posture_generator/solve_posture).
     service_name: "~/solve_posture"
     solutions_topic: "~/solutions"
+    # Longest solve (s, 0.01..3600): a request's options.time_limit_s (default 10) above it is
+    # clamped; the solver then stops with status time_limit.
+    max_solve_time_s: 60.0
+    # Problem-size caps (over a cap: PROBLEM_TOO_LARGE naming the quantity; nesting:
+    # REQUEST_TOO_LARGE). See posture_generator/core/limits.py.
+    max_json_depth: 32          # nesting of the request JSON (4..500)
+    max_entities: 16            # entities of a scenario (1..10000)
+    max_links: 500              # URDF links of all entities (1..1e6)
+    max_joints: 200             # movable joints of all entities, a free-flyer counts one (1..1e5)
+    max_contacts: 100           # candidate contacts of a scenario (1..1e5)
+    max_collision_pairs: 10000  # collision pairs a solve may check, an upper bound (1..1e8)

@@ -7,30 +7,42 @@
 Interfaces (private names; with the default node name):
   /contact_planner/plan_contacts  contact_planning_interfaces/srv/PlanContacts
   /contact_planner/cancel         contact_planning_interfaces/srv/CancelPlan (by request_id;
-                                  empty = every running plan)
+                                  empty = every running or queued plan)
   /contact_planner/events         std_msgs/String, JSON (planner_event.schema.json), one per
                                   search step, reliable, volatile, depth 1000
   /contact_planner/plan           std_msgs/String, JSON (plan.schema.json), the final plan of
                                   every request, reliable, transient local, depth 1 (a late
                                   subscriber still gets the last plan)
+  /contact_planner/posture_results std_msgs/String, every posture result received (JSON)
+  /contact_planner/markers        visualization_msgs/MarkerArray, each solved posture and, at
+                                  the end, each posture of the plan (frame `world`)
+  /contact_planner/joint_states   sensor_msgs/JointState, one per robot, with the markers
+
+Recording (parameters record, recording_dir): one MCAP bag per request holding every message
+above published for it (plan_output.py, recording/); the plan's ``recording.path`` says where.
 
 Every child posture is solved by a SolvePosture service (posture_client.py), never by the
 library: the services listed in ``posture_services`` or, if it is empty, every SolvePosture
-service on the graph, several requests in flight at once when several services exist.
+service on the graph, the children of one expansion in flight at once on as many services.
 
 PlanContacts response: ``success`` is True iff the request was valid and the search ran to a
 status; the plan's ``status`` (goal_reached, no_plan, budget_exhausted, cancelled,
 initial_infeasible, solver_error) says how it ended. ``success`` False: ``error_code`` as for
 SolvePosture (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE, UNKNOWN_SCENARIO, UNKNOWN_CONTACT,
-UNKNOWN_ENTITY, UNKNOWN_SURFACE, SURFACE_REUSED, PATH_NOT_ALLOWED, INVALID_MODEL,
-REQUEST_TOO_LARGE, INTERNAL_ERROR; BUSY when executor_threads - 1 plans are already running),
-``message`` names the field, ``plan_json`` is empty.
+UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_LINK, SURFACE_REUSED, CONTRADICTORY_POSTURE,
+PATH_NOT_ALLOWED, INVALID_MODEL, INVALID_SCENARIO, REQUEST_TOO_LARGE, PROBLEM_TOO_LARGE,
+INTERNAL_ERROR), REQUEST_ID_IN_USE (a plan with that request_id is running or queued) or BUSY
+(max_concurrent_plans are running and max_queued_plans are waiting); ``message`` names the
+field, ``plan_json`` is empty.
 
-Threads: a MultiThreadedExecutor; the services and the posture clients share a reentrant
-callback group, so a PlanContacts callback can wait for SolvePosture responses while CancelPlan
-requests and other plans are served.
+Threads: plans run in worker threads of their own (planning_service.PlanQueue: at most
+max_concurrent_plans at once, the next max_queued_plans waiting in order). The PlanContacts
+callback is a coroutine that checks the request, queues it and awaits its plan, so it holds no
+executor thread while the plan runs: the MultiThreadedExecutor stays free to complete posture
+calls, serve CancelPlan and take further requests.
 
-SIGINT / SIGTERM: running plans are cancelled, the node exits with status 0.
+SIGINT / SIGTERM: running and queued plans are cancelled, their bags finished, the node exits
+with status 0.
 """
 from __future__ import annotations
 
@@ -46,25 +58,19 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
+from rclpy.task import Future
 
 from contact_planning_interfaces.srv import CancelPlan, PlanContacts
 from posture_generator.core import RequestError
-from posture_generator.service_core import resolve_dirs
+from posture_generator.core.limits import Limits
+from posture_generator.service_core import LIMIT_PARAMETERS, error_message, resolve_dirs
 
-from .planning_service import (DEFAULT_MAX_REQUEST_BYTES, DEFAULT_TIME_LIMIT_S, PlanningService,
-                               response_of)
+from .planning_service import (BUSY, DEFAULT_MAX_REQUEST_BYTES, DEFAULT_TIME_LIMIT_S,  # noqa: F401
+                               PlanCaps, PlanJob, PlanningService, PlanQueue, response_of)
+from .plan_output import PlanOutputs, RecordingSolver
 from .posture_client import ServicePostureSolver
 
 NODE_NAME = "contact_planner"
-BUSY = "BUSY"  # more concurrent plans than the executor has threads to spare
-EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-PLAN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _float(description, low, high):
@@ -86,150 +92,173 @@ def _strings(description):
 class ContactPlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        p = self.declare_parameter
-        model_dirs = p("model_dirs", ["config"], _strings(
-            "Model directories, as the posture generators' (used to refuse an inline system's "
-            "model paths early). Relative entries: against $CONTACT_PLANNING_ROOT, else the "
-            "repository, else the cwd.")).value
-        scenario_dirs = p("scenario_dirs", ["config/scenarios"], _strings(
-            "Directories searched for <scenario>.yaml (the scenario fills the request's "
-            "missing fields); relative entries resolved as for model_dirs.")).value
-        p("posture_services", Parameter.Type.STRING_ARRAY, _strings(
-            "SolvePosture services to use (e.g. ['/posture_generator/solve_posture']); "
-            "unset or empty: every service of type contact_planning_interfaces/srv/SolvePosture "
-            "on the graph, looked up at each batch."))
-        try:
-            services = list(self.get_parameter("posture_services").value or [])
-        except ParameterUninitializedException:
-            services = []
-        call_timeout = p("posture_call_timeout_s", 60.0, _float(
-            "Time allowed to one SolvePosture call from the moment it is sent (s); a service "
-            "that exceeds it is left out of the batch and the request goes to another.",
-            0.1, 3600.0)).value
-        discovery_timeout = p("posture_discovery_timeout_s", 10.0, _float(
-            "How long a batch waits for a first posture service to appear (s) before the plan "
-            "ends with solver_error.", 0.0, 600.0)).value
-        in_flight = p("max_in_flight_per_service", 1, _int(
-            "Requests sent to one posture service at a time (1: a generator solves one at a "
-            "time; more only queue there).", 1, 64)).value
-        max_bytes = p("max_request_bytes", DEFAULT_MAX_REQUEST_BYTES, _int(
-            "Largest request_json accepted (bytes); larger ones get REQUEST_TOO_LARGE.",
-            1024, 100_000_000)).value
-        time_limit = p("default_time_limit_s", DEFAULT_TIME_LIMIT_S, _float(
-            "Wall-time budget of a plan whose request sets no budgets.time_limit_s (s).",
-            0.1, 3600.0)).value
-        threads = p("executor_threads", 4, _int(
-            "Threads of the node's MultiThreadedExecutor: each running plan holds one, so at "
-            "most executor_threads - 1 plans run at once (more get BUSY); the others complete "
-            "the posture calls and serve CancelPlan.", 2, 64)).value
-        self.executor_threads = int(threads)
-        # each running plan holds an executor thread; one must stay free for the responses
-        self.max_concurrent_plans = self.executor_threads - 1
-
-        self.model_dirs = resolve_dirs(model_dirs)
-        self.scenario_dirs = resolve_dirs(scenario_dirs)
-        self.core = PlanningService(self.model_dirs, self.scenario_dirs, max_bytes, time_limit)
+        self._declare_parameters()
+        self.core = PlanningService(self.model_dirs, self.scenario_dirs, self._max_bytes,
+                                    self._default_time_limit, self.limits, self.caps)
         self.stopping = threading.Event()
         self._group = ReentrantCallbackGroup()
-        self.solver = ServicePostureSolver(self, services, call_timeout, discovery_timeout,
-                                           self._group, in_flight, self.stopping)
-        self._running: dict = {}  # request_id -> [threading.Event, ...]
-        self._running_lock = threading.Lock()
-        self._events = self.create_publisher(String, "~/events", EVENTS_QOS)
-        self._plan = self.create_publisher(String, "~/plan", PLAN_QOS)
+        self.solver = ServicePostureSolver(self, self.posture_services, self._call_timeout,
+                                           self._discovery_timeout, self._group,
+                                           self._in_flight, self.stopping, self._quarantine)
+        self.plans = PlanQueue(self.max_concurrent_plans, self.max_queued_plans, self._run_job)
+        # events, plan, posture results, markers, joint states; and the MCAP bag per request
+        self.outputs = PlanOutputs(self, self.model_dirs, self.record, self.recording_dir)
         self._plan_service = self.create_service(PlanContacts, "~/plan_contacts", self._on_plan,
                                                  callback_group=self._group)
         self._cancel_service = self.create_service(CancelPlan, "~/cancel", self._on_cancel,
                                                    callback_group=self._group)
+        if self._call_timeout <= self.caps.max_solve_time_s:
+            self.get_logger().warning(
+                f"posture_call_timeout_s ({self._call_timeout:g} s) is not above "
+                f"max_solve_time_s ({self.caps.max_solve_time_s:g} s): a solve that uses its "
+                "whole time limit will be taken for a dead generator")
+        services = self.posture_services
         self.get_logger().info(
             f"serving {self._plan_service.service_name} and {self._cancel_service.service_name}; "
             f"posture services: {', '.join(services) if services else 'discovered by type'}; "
-            f"scenarios {self.scenario_dirs}")
+            f"scenarios {self.scenario_dirs}; {self.max_concurrent_plans} plans at once, "
+            f"{self.max_queued_plans} queued")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self):
+        p = self.declare_parameter
+        self.model_dirs = resolve_dirs(p("model_dirs", ["config"], _strings(
+            "Model directories, as the posture generators' (an inline system's models are read "
+            "from them, through the same path rules, to check the request before planning). "
+            "Relative entries: against $CONTACT_PLANNING_ROOT, else the repository, else the "
+            "cwd.")).value)
+        self.scenario_dirs = resolve_dirs(p("scenario_dirs", ["config/scenarios"], _strings(
+            "Directories searched for <scenario>.yaml (the scenario fills the request's "
+            "missing fields); relative entries resolved as for model_dirs.")).value)
+        p("posture_services", Parameter.Type.STRING_ARRAY, _strings(
+            "SolvePosture services to use (e.g. ['/posture_generator/solve_posture']); "
+            "unset or empty: every service of type contact_planning_interfaces/srv/SolvePosture "
+            "on the graph, looked up while each batch runs."))
+        try:
+            self.posture_services = list(self.get_parameter("posture_services").value or [])
+        except ParameterUninitializedException:
+            self.posture_services = []
+        self._call_timeout = p("posture_call_timeout_s", 75.0, _float(
+            "Time allowed to one SolvePosture call from the moment it is sent (s); a service "
+            "that exceeds it is left out of the batch, quarantined, and the request goes to "
+            "another. Keep it above max_solve_time_s.", 0.1, 3600.0)).value
+        self._discovery_timeout = p("posture_discovery_timeout_s", 10.0, _float(
+            "How long a batch waits for a first posture service to appear (s) before the plan "
+            "ends with solver_error.", 0.0, 600.0)).value
+        self._quarantine = p("posture_quarantine_s", 30.0, _float(
+            "How long a posture service that timed out is used only when no other is ready "
+            "(s); an answer from it ends the quarantine.", 0.0, 3600.0)).value
+        self._in_flight = p("max_in_flight_per_service", 1, _int(
+            "Requests sent to one posture service at a time, over all plans (1: a generator "
+            "solves one at a time; more only queue there).", 1, 64)).value
+        self._max_bytes = p("max_request_bytes", DEFAULT_MAX_REQUEST_BYTES, _int(
+            "Largest request_json accepted (bytes); larger ones get REQUEST_TOO_LARGE.",
+            1024, 100_000_000)).value
+        self._default_time_limit = p("default_time_limit_s", DEFAULT_TIME_LIMIT_S, _float(
+            "Wall-time budget of a plan whose request sets no budgets.time_limit_s (s).",
+            0.1, 3600.0)).value
+        defaults = PlanCaps()
+        self.caps = PlanCaps(
+            max_plan_time_s=p("max_plan_time_s", defaults.max_plan_time_s, _float(
+                "Largest budgets.time_limit_s a plan may have (s); larger ones are clamped "
+                "(the plan's message says so).", 0.1, 86400.0)).value,
+            max_plan_nodes=p("max_plan_nodes", defaults.max_plan_nodes, _int(
+                "Largest budgets.max_nodes (node expansions); larger or absent: this.",
+                1, 100_000_000)).value,
+            max_plan_postures=p("max_plan_postures", defaults.max_plan_postures, _int(
+                "Largest budgets.max_postures (posture solves); larger or absent: this.",
+                1, 1_000_000_000)).value,
+            max_solve_time_s=p("max_solve_time_s", defaults.max_solve_time_s, _float(
+                "Time limit of one posture solve sent to the generators (s): the request's "
+                "solver_options.time_limit_s (default 10 s) is clamped to it.",
+                0.01, 3600.0)).value)
+        limit_defaults = Limits()
+        self.limits = Limits(**{
+            name: p(name, getattr(limit_defaults, name), _int(description, low, high)).value
+            for name, description, low, high in LIMIT_PARAMETERS})
+        self.max_concurrent_plans = p("max_concurrent_plans", 2, _int(
+            "Plans run at once, each in a thread of its own (they share the posture "
+            "generators).", 1, 64)).value
+        self.max_queued_plans = p("max_queued_plans", 8, _int(
+            "Plans waiting for a free slot, served in order; beyond: BUSY.", 0, 1000)).value
+        self.record = bool(p("record", True, ParameterDescriptor(
+            description="Write one MCAP bag per planning request (everything the planner "
+            "publishes for it) into recording_dir; false: no bag.", read_only=True,
+            type=ParameterType.PARAMETER_BOOL)).value)
+        self.recording_dir = resolve_dirs([p("recording_dir", "recordings", ParameterDescriptor(
+            description="Directory of the MCAP bags (<request_id>_<UTC time>.mcap); relative: "
+            "resolved as for model_dirs.", read_only=True,
+            type=ParameterType.PARAMETER_STRING)).value])[0]
+        self.executor_threads = int(p("executor_threads", 4, _int(
+            "Threads of the node's MultiThreadedExecutor (service callbacks, posture "
+            "responses, CancelPlan); plans do not hold them.", 2, 64)).value)
 
     # ------------------------------------------------------------------ services
-    def _on_plan(self, request, response):
+    async def _on_plan(self, request, response):
+        """Check the request, queue it, await its plan (a coroutine: no thread is held)."""
         def answer(success, code, message, plan_json):
             response.success, response.error_code = success, code
             response.message, response.plan_json = message, plan_json
             return response
 
         try:
-            problem = self.core.prepare(request.request_json)
+            problem, notes = self.core.prepare_with_notes(request.request_json)
+            done = Future(executor=self.executor)
+            done.add_done_callback(lambda _f: None)  # completing it wakes the executor
+            self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
         except RequestError as exc:
-            message = f"{exc.field}: {exc.message}" if exc.field else exc.message
+            message = error_message(exc)
             self.get_logger().warning(f"plan request refused: {exc.code}: {message}")
             return answer(False, exc.code, message, "")
         except Exception as exc:
             self.get_logger().error(f"internal error preparing a plan: {exc!r}")
             return answer(False, "INTERNAL_ERROR", f"internal error: {type(exc).__name__}: {exc}",
                           "")
-        token = threading.Event()
-        rid = problem.request_id
-        with self._running_lock:
-            running = sum(len(tokens) for tokens in self._running.values())
-            if running >= self.max_concurrent_plans:
-                return answer(False, BUSY, f"(root): {running} plans are running, the most this "
-                              f"node runs at once ({self.max_concurrent_plans} = executor_threads"
-                              " - 1); retry later", "")
-            self._running.setdefault(rid, []).append(token)
         self.get_logger().info(
-            f"plan {rid}: {problem.scenario or 'inline system'}, strategy {problem.strategy}")
-        try:
-            plan = self.core.run(problem, self.solver, self._publish_event,
-                                 lambda: token.is_set() or self.stopping.is_set())
-        finally:
-            with self._running_lock:
-                tokens = self._running.get(rid, [])
-                if token in tokens:
-                    tokens.remove(token)
-                if not tokens:
-                    self._running.pop(rid, None)
-        self._publish(self._plan, json.dumps(plan, allow_nan=False))
-        stats = plan["statistics"]
-        self.get_logger().info(
-            f"plan {rid}: {plan['status']}, {len(plan['postures'])} postures, "
-            f"{stats['postures_solved']} solved in {stats['wall_time_s']:.2f} s")
+            f"plan {problem.request_id}: {problem.scenario or 'inline system'}, strategy "
+            f"{problem.strategy} (queued: {len(self.plans.request_ids()['queued'])})")
+        plan = await done
         return answer(*response_of(plan))
 
     def _on_cancel(self, request, response):
-        with self._running_lock:
-            if request.request_id:
-                tokens = list(self._running.get(request.request_id, []))
-            else:
-                tokens = [t for ts in self._running.values() for t in ts]
-            running = sorted(self._running)
-        for token in tokens:
-            token.set()
-        response.success = bool(tokens)
-        if tokens:
-            response.message = f"cancelling {len(tokens)} plan(s)"
-        elif request.request_id:
-            response.message = (f"no running plan with request_id {request.request_id!r} "
-                                f"(running: {', '.join(running) or 'none'})")
+        jobs = self.plans.cancel(request.request_id)
+        response.success = bool(jobs)
+        if jobs:
+            response.message = f"cancelling {len(jobs)} plan(s)"
         else:
-            response.message = "no plan is running"
+            ids = self.plans.request_ids()
+            running = ", ".join(ids["running"] + ids["queued"]) or "none"
+            response.message = (f"no running plan with request_id {request.request_id!r} "
+                                f"(running or queued: {running})" if request.request_id
+                                else "no plan is running")
         return response
 
-    # ------------------------------------------------------------------ topics
-    def _publish_event(self, event):
-        self._publish(self._events, json.dumps(event, allow_nan=False))
-
-    def _publish(self, publisher, text):
-        msg = String()
-        msg.data = text
+    # ------------------------------------------------------------------ plans (worker threads)
+    def _run_job(self, job: PlanJob) -> dict:
+        """Run one plan; publish its events and plan. Called by PlanQueue, in its threads."""
+        session = self.outputs.open(job.request_id)
         try:
-            publisher.publish(msg)
-        except Exception as exc:  # the context is shutting down
-            if not self.stopping.is_set():
-                self.get_logger().error(f"publish on {publisher.topic_name} failed: {exc!r}")
+            solver = self.solver.for_plan(lambda: job.token.is_set() or self.stopping.is_set())
+            plan = self.core.run(job.problem, RecordingSolver(solver, session), session.event,
+                                 lambda: job.token.is_set() or self.stopping.is_set(), job.notes)
+            if solver.refusals and plan["status"] in ("initial_infeasible", "no_plan"):
+                plan["message"] += f"; the posture generator refused: {solver.refusals[0]}"
+            plan["recording"] = {"path": session.path} if session.path else None
+            session.plan(plan)
+        finally:
+            session.close()
+        stats = plan["statistics"]
+        self.get_logger().info(
+            f"plan {job.request_id}: {plan['status']}, {len(plan['postures'])} postures, "
+            f"{stats['postures_solved']} solved in {stats['wall_time_s']:.2f} s")
+        return plan
 
     def stop(self):
-        """Cancel running plans and wake batches waiting for posture services."""
+        """Cancel running and queued plans, wake batches waiting for posture services, let
+        the plan threads finish (their plans end cancelled)."""
         self.stopping.set()
-        with self._running_lock:
-            for tokens in self._running.values():
-                for token in tokens:
-                    token.set()
+        self.plans.stop(timeout=5.0)
+        self.outputs.close_all()  # bags of plans that did not finish in time are finished too
 
 
 def main(args=None) -> int:

@@ -15,6 +15,8 @@ tests/integration/test_ros_usage.py checks it against the parameters the nodes d
   num_generators  how many posture generator nodes are started (default 1); launch-only
   scenario_dirs   comma-separated scenario directories: the `scenario_dirs` parameter of every
                   node (default: empty = the params files' value)
+  recording_dir   where the planner writes its MCAP bags: its `recording_dir` parameter
+                  (default: empty = the params file's value)
   log_level       `--ros-args --log-level` of every node (debug, info, warn, error, fatal;
                   default info); a ROS argument, not a parameter
   config_dir      the directory whose params/posture_generator.yaml and params/contact_planner.yaml
@@ -42,12 +44,11 @@ from launch_ros.actions import Node
 
 # Launch argument -> (the nodes whose parameter it sets, the parameter); None: it sets no
 # parameter. A literal, so that a test can read it without launch installed. An argument that
-# sets a parameter defaults to "" (= the params file's value). A planner `recording_dir`
-# parameter, once declared, gets its argument here: "recording_dir": (("contact_planner",),
-# "recording_dir"), plus its DeclareLaunchArgument below.
+# sets a parameter defaults to "" (= the params file's value).
 ARGUMENTS = {
     "num_generators": None,  # the number of posture_generator nodes
     "scenario_dirs": (("posture_generator", "contact_planner"), "scenario_dirs"),
+    "recording_dir": (("contact_planner",), "recording_dir"),
     "log_level": None,       # --ros-args --log-level of every node
     "config_dir": None,      # where params/<node>.yaml are read from
 }
@@ -120,6 +121,9 @@ def generate_launch_description():
         DeclareLaunchArgument("scenario_dirs", default_value="",
                               description="Comma-separated scenario directories (the nodes' "
                                           "scenario_dirs parameter); empty: the params files'."),
+        DeclareLaunchArgument("recording_dir", default_value="",
+                              description="Directory of the planner's MCAP bags (its "
+                                          "recording_dir parameter); empty: the params file's."),
         DeclareLaunchArgument("log_level", default_value="info",
                               description="Log level of every node."),
         DeclareLaunchArgument("config_dir", default_value=_default_config_dir(),

@@ -284,6 +284,13 @@ def main(argv=None) -> int:
         if plan["postures"]:
             print(plan_table(plan))
         print(f"statistics: {statistics_text(plan)}")
+        if (plan.get("recording") or {}).get("path"):
+            print(f"recording: {plan['recording']['path']}")
+        if plan["postures"]:
+            from contact_planner.render import write_storyboard
+            storyboard = root / "recordings" / f"{rid}_storyboard.png"
+            write_storyboard(plan, storyboard, [root / "config"])
+            print(f"storyboard: {storyboard}")
         code = 0 if plan["status"] == "goal_reached" else 1
         return code
     except KeyboardInterrupt:

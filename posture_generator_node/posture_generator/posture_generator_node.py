@@ -17,11 +17,19 @@ posture result (msgs_schemas/schemas/posture_result.schema.json) is in ``result_
 refused; ``error_code`` is a stable code (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
 UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT, UNKNOWN_LINK,
 SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO, REQUEST_TOO_LARGE,
-INTERNAL_ERROR) and ``message`` starts with the offending field. See service_core.py.
+PROBLEM_TOO_LARGE, CONTRADICTORY_POSTURE, INTERNAL_ERROR) and ``message`` starts with the
+offending field. See service_core.py.
 
 Parameters (all read once at start-up, hence read-only): model_dirs, scenario_dirs (relative
 entries are resolved against $CONTACT_PLANNING_ROOT, else the repository the package runs from,
-else the current directory), max_request_bytes, cache_size, service_name, solutions_topic.
+else the current directory), max_request_bytes, cache_size, service_name, solutions_topic;
+the limits max_solve_time_s (options.time_limit_s is clamped to it), max_json_depth,
+max_entities, max_links, max_joints, max_contacts, max_collision_pairs (see
+core/limits.py).
+
+One request is solved at a time (a SingleThreadedExecutor): a generator is one CPU's worth of
+solving, and more generator processes are how the planner gets more (README, "Limits and
+faults").
 
 SIGINT / SIGTERM: rclpy shuts the context down, spin returns, the node exits with status 0.
 """
@@ -31,7 +39,8 @@ import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,12 +48,30 @@ from std_msgs.msg import String
 
 from contact_planning_interfaces.srv import SolvePosture
 
-from .service_core import DEFAULT_CACHE_SIZE, DEFAULT_MAX_REQUEST_BYTES, PostureService, resolve_dirs
+from .core.limits import Limits
+from .service_core import (DEFAULT_CACHE_SIZE, DEFAULT_MAX_REQUEST_BYTES,
+                           DEFAULT_MAX_SOLVE_TIME_S, LIMIT_PARAMETERS, PostureService,
+                           resolve_dirs)
 
 NODE_NAME = "posture_generator"
 SOLUTIONS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+
+def _int(description, low, high):
+    return ParameterDescriptor(description=description, read_only=True,
+                               integer_range=[IntegerRange(from_value=low, to_value=high,
+                                                           step=1)])
+
+
+def declare_limits(node) -> Limits:
+    """Declare the problem-size caps (LIMIT_PARAMETERS) on `node`; their values as Limits."""
+    defaults = Limits()
+    values = {name: node.declare_parameter(name, getattr(defaults, name),
+                                           _int(description, low, high)).value
+              for name, description, low, high in LIMIT_PARAMETERS}
+    return Limits(**values)
 
 
 def _string_array(description):
@@ -91,9 +118,20 @@ class PostureGeneratorNode(Node):
                                 "(std_msgs/String, JSON).", read_only=True)
         ).value
 
+        max_solve_time = self.declare_parameter(
+            "max_solve_time_s", DEFAULT_MAX_SOLVE_TIME_S,
+            ParameterDescriptor(description="Longest time one solve may take (s): a request's "
+                                "options.time_limit_s (default 10 s) above it is clamped to it; "
+                                "the solver then stops with status time_limit.", read_only=True,
+                                floating_point_range=[FloatingPointRange(
+                                    from_value=0.01, to_value=3600.0, step=0.0)])
+        ).value
+        self.limits = declare_limits(self)
+
         self.model_dirs = resolve_dirs(model_dirs)
         self.scenario_dirs = resolve_dirs(scenario_dirs)
-        self.core = PostureService(self.model_dirs, self.scenario_dirs, max_bytes, cache_size)
+        self.core = PostureService(self.model_dirs, self.scenario_dirs, max_bytes, cache_size,
+                                   self.limits, max_solve_time)
         self._publisher = self.create_publisher(String, topic, SOLUTIONS_QOS)
         self._service = self.create_service(SolvePosture, service_name, self._on_request)
         self.get_logger().info(

@@ -13,8 +13,17 @@ Contract of :meth:`PostureService.handle` (the fields of the SolvePosture respon
   the codes of ``posture_generator.core.errors`` (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
   UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT,
   UNKNOWN_LINK, SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO,
-  REQUEST_TOO_LARGE, INTERNAL_ERROR), ``message`` is ``"<field>: <what is wrong>"`` and
-  ``result_json`` is empty.
+  REQUEST_TOO_LARGE, INTERNAL_ERROR) or of ``posture_generator.core.limits``
+  (PROBLEM_TOO_LARGE, CONTRADICTORY_POSTURE), ``message`` is ``"<field>: <what is wrong>"``
+  (at most MAX_MESSAGE_CHARS characters) and ``result_json`` is empty.
+
+Order of the checks (each refusal is cheap compared with a solve): size in bytes, strict JSON,
+nesting depth, finite numbers, the request schema, magnitudes (every number within
+limits.MAX_MAGNITUDE, quaternions of non-zero norm: SCHEMA_VIOLATION), the scenario (named or inline: schema,
+entity and contact counts, every model read through the ModelLibrary's path rules and scanned
+as URDF, links, joints and collision pairs, surfaces' entities and links), then the posture
+(unknown contacts, a surface used twice, a contact whose surfaces cannot meet). The time limit
+a request asks (options.time_limit_s, default 10 s) is clamped to ``max_solve_time_s``.
 
 Nothing a request contains can crash the service: unexpected exceptions become INTERNAL_ERROR.
 """
@@ -32,10 +41,32 @@ from pathlib import Path
 
 from .core import ModelLibrary, PostureGenerator, RequestError, System
 from .core import errors
+from .core.generator import DEFAULT_OPTIONS
+from .core.limits import Limits, check_values, scan_scenario
 from .core.schemas import validate
 
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
+DEFAULT_MAX_SOLVE_TIME_S = 60.0
+MAX_MESSAGE_CHARS = 2000
+
+# The problem-size caps, as node parameters of both nodes: (name, description, low, high).
+# Defaults are Limits()'s. Shared so that the two nodes declare them alike.
+LIMIT_PARAMETERS = (
+    ("max_json_depth", "Deepest nesting of the request JSON (objects and arrays); deeper "
+     "requests get REQUEST_TOO_LARGE.", 4, 500),
+    ("max_entities", "Most entities a scenario (named or inline) may have; more: "
+     "PROBLEM_TOO_LARGE.", 1, 10_000),
+    ("max_links", "Most URDF links of all entities together; more: PROBLEM_TOO_LARGE.",
+     1, 1_000_000),
+    ("max_joints", "Most movable joints of all entities together (a floating entity's "
+     "free-flyer counts as one); more: PROBLEM_TOO_LARGE.", 1, 100_000),
+    ("max_contacts", "Most candidate contacts a scenario may have; more: PROBLEM_TOO_LARGE.",
+     1, 100_000),
+    ("max_collision_pairs", "Most pairs of collision elements a posture solve may check (an "
+     "upper bound: pairs on one rigid body, between world-fixed bodies or across one joint "
+     "are not counted); more: PROBLEM_TOO_LARGE.", 1, 100_000_000),
+)
 
 _log = logging.getLogger(__name__)
 
@@ -79,11 +110,14 @@ def resolve_dirs(dirs) -> list:
 # --------------------------------------------------------------------------------------------
 # JSON text -> dict, strictly (shared with the planner's service)
 # --------------------------------------------------------------------------------------------
-def parse_json_request(text, max_bytes: int, field: str = "problem_json"):
-    """Parse a request's JSON text: size limit, strict JSON (no NaN/Infinity), an object.
+def parse_json_request(text, max_bytes: int, field: str = "problem_json",
+                       max_depth: int = Limits.max_json_depth):
+    """Parse a request's JSON text: size limit, strict JSON (no NaN/Infinity), nesting depth,
+    an object.
 
-    Raises RequestError: REQUEST_TOO_LARGE, INVALID_JSON (with line and column), NOT_FINITE
-    (NaN, Infinity, or a number too large for a double, naming the JSON path and position).
+    Raises RequestError: REQUEST_TOO_LARGE (bytes, or nesting deeper than `max_depth`, naming
+    the path), INVALID_JSON (with line and column), NOT_FINITE (NaN, Infinity, or a number too
+    large for a double, naming the JSON path and position).
     """
     if not isinstance(text, str):
         raise RequestError(errors.INVALID_JSON, field, "must be a JSON string")
@@ -102,8 +136,18 @@ def parse_json_request(text, max_bytes: int, field: str = "problem_json"):
         raise RequestError(errors.INVALID_JSON, field,
                            f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno} "
                            f"(char {exc.pos})") from None
-    except (ValueError, RecursionError) as exc:
+    except RecursionError:
+        raise RequestError(errors.REQUEST_TOO_LARGE, field,
+                           f"nested too deeply (the limit is {max_depth} levels)") from None
+    except ValueError as exc:
+        if "digits" in str(exc):  # an integer literal of thousands of digits
+            raise RequestError(errors.NOT_FINITE, field,
+                               "an integer literal is far beyond the double range") from None
         raise RequestError(errors.INVALID_JSON, field, f"not valid JSON: {exc}") from None
+    deep = _too_deep(value, max_depth)
+    if deep is not None:
+        raise RequestError(errors.REQUEST_TOO_LARGE, deep or "(root)",
+                           f"nested more than {max_depth} levels deep (max_json_depth)")
     path = _first_non_finite(value, "")
     if path is not None:
         where = _constant_position(text)
@@ -117,13 +161,34 @@ def parse_json_request(text, max_bytes: int, field: str = "problem_json"):
     return value
 
 
+def _too_deep(value, max_depth):
+    """Path of the first container nested deeper than max_depth, else None."""
+    stack = [(value, "", 1)]
+    while stack:
+        item, where, depth = stack.pop()
+        if isinstance(item, (dict, list)):
+            if depth > max_depth:
+                return where
+            pairs = item.items() if isinstance(item, dict) else enumerate(item)
+            stack.extend((v, f"{where}/{k}" if where else str(k), depth + 1)
+                         for k, v in pairs if isinstance(v, (dict, list)))
+    return None
+
+
+_DOUBLE_MAX = 1.7976931348623157e308
+
+
 def _first_non_finite(value, path):
-    """JSON-pointer-like path ('weights/torque') of the first non-finite float, else None."""
+    """JSON-pointer-like path ('weights/torque') of the first non-finite number (NaN,
+    infinities, integers beyond the double range), else None."""
     stack = [(value, path)]
     while stack:
         item, where = stack.pop()
         if isinstance(item, float):
             if not math.isfinite(item):
+                return where
+        elif isinstance(item, int) and not isinstance(item, bool):
+            if abs(item) > _DOUBLE_MAX:
                 return where
         elif isinstance(item, dict):
             stack.extend((v, f"{where}/{k}" if where else str(k))
@@ -181,10 +246,13 @@ class PostureService:
     """SolvePosture without ROS. One instance per node; `handle` is thread-safe (serialised)."""
 
     def __init__(self, model_dirs, scenario_dirs, max_request_bytes=DEFAULT_MAX_REQUEST_BYTES,
-                 cache_size=DEFAULT_CACHE_SIZE):
+                 cache_size=DEFAULT_CACHE_SIZE, limits: Limits | None = None,
+                 max_solve_time_s: float = DEFAULT_MAX_SOLVE_TIME_S):
         self.library = ModelLibrary(model_dirs=list(model_dirs), scenario_dirs=list(scenario_dirs))
         self.max_request_bytes = int(max_request_bytes)
         self.cache_size = max(1, int(cache_size))
+        self.limits = limits or Limits()
+        self.max_solve_time_s = float(max_solve_time_s)
         self._generators: collections.OrderedDict = collections.OrderedDict()
         self._lock = threading.Lock()
         self.stats = collections.Counter()
@@ -194,9 +262,12 @@ class PostureService:
         """(success, error_code, message, result_json); see the module docstring."""
         with self._lock:
             try:
-                request = parse_json_request(problem_json, self.max_request_bytes)
+                request = parse_json_request(problem_json, self.max_request_bytes,
+                                             max_depth=self.limits.max_json_depth)
                 validate(request, "solve_posture_request")
+                check_values(request)
                 generator = self._generator_for(request)
+                clamped = self._clamp_time_limit(request)
                 result = generator.solve(request)
                 text = self._dump_result(result)
             except RequestError as exc:
@@ -208,16 +279,35 @@ class PostureService:
                 _log.error("internal error while solving a posture request:\n%s",
                            traceback.format_exc())
                 return (False, errors.INTERNAL_ERROR,
-                        f"internal error: {type(exc).__name__}: {exc}", "")
+                        _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
             self.stats["solved" if result.get("status") == "solved" else "not_solved"] += 1
-            return True, "", f"status {result.get('status')}", text
+            message = f"status {result.get('status')}"
+            if clamped is not None:
+                message += (f" (options/time_limit_s {clamped:g} s clamped to "
+                            f"max_solve_time_s = {self.max_solve_time_s:g} s)")
+            return True, "", message, text
 
     def cached_systems(self) -> list:
         with self._lock:
             return list(self._generators)
 
     # --- internals -----------------------------------------------------------------------------
+    def _clamp_time_limit(self, request):
+        """Cap options.time_limit_s (or the default) at max_solve_time_s; the value the request
+        asked for if it was clamped, else None."""
+        options = dict(request.get("options") or {})
+        explicit = "time_limit_s" in options
+        asked = float(options.get("time_limit_s", DEFAULT_OPTIONS["time_limit_s"]))
+        if asked <= self.max_solve_time_s:
+            return None
+        options["time_limit_s"] = self.max_solve_time_s
+        request["options"] = options
+        return asked if explicit else None
+
     def _generator_for(self, request) -> PostureGenerator:
+        """The PostureGenerator of the request's scenario (cached), after the static checks of
+        the scenario and of the request's posture (CONTRADICTORY_POSTURE before the System is
+        built, so that the posture's contact is named rather than the scenario's)."""
         if "system" in request:
             scenario = request["system"]
             # Already checked as part of the request (its `system` refers to the scenario
@@ -229,18 +319,23 @@ class PostureService:
         else:
             key = ("scenario", request["scenario"])
             scenario = None
-        generator = self._generators.get(key)
-        if generator is not None:
+        cached = self._generators.get(key)
+        if cached is not None:
             self._generators.move_to_end(key)
             self.stats["cache_hits"] += 1
+            generator, shape = cached
+            shape.check_posture(generator.system.scenario, request["contacts"], "contacts")
             return generator
         self.stats["cache_misses"] += 1
+        prefix = "system/" if "system" in request else ""
         if scenario is None:
             scenario = self.library.load_scenario(request["scenario"])
-        system = _with_field_prefix(lambda: System(scenario, self.library),
-                                    "system" if "system" in request else "")
+        # sizes and structure from a plain reading of the URDFs, before Pinocchio builds anything
+        shape = scan_scenario(scenario, self.library, self.limits, prefix)
+        shape.check_posture(scenario, request["contacts"], "contacts")
+        system = _with_field_prefix(lambda: System(scenario, self.library), prefix.rstrip("/"))
         generator = PostureGenerator(system)
-        self._generators[key] = generator
+        self._generators[key] = (generator, shape)
         while len(self._generators) > self.cache_size:
             self._generators.popitem(last=False)
         return generator
@@ -265,5 +360,18 @@ def _with_field_prefix(build, prefix):
         raise
 
 
+def _truncate(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    suffix = " ... (truncated)"
+    return text if len(text) <= limit else text[:limit - len(suffix)] + suffix
+
+
 def _message(exc: RequestError) -> str:
-    return f"{exc.field}: {exc.message}" if exc.field else exc.message
+    """'<field>: <message>', at most MAX_MESSAGE_CHARS characters (a schema message may quote
+    a whole oversized value)."""
+    field = _truncate(exc.field, 300)
+    return _truncate(f"{field}: {exc.message}" if field else exc.message)
+
+
+def error_message(exc: RequestError) -> str:
+    """The response message of a refused request (shared with the planner)."""
+    return _message(exc)

@@ -15,7 +15,7 @@ from .metric import MetricError, is_goal, metric
 from .postures import Adjacent, Posture, adjacent_postures, posture_key
 from .problem import PlanningProblem
 from .requests import build_child_request, build_root_request
-from .solver_interface import PostureSolver, SolverUnavailable, is_feasible
+from .solver_interface import Cancelled, PostureSolver, SolverUnavailable, is_feasible
 from .tree import Node, NodeStore
 
 # plan statuses
@@ -128,6 +128,10 @@ class SearchRun:
         self.stats["solver_calls"] += 1
         try:
             results = self.solver.solve_many(requests)
+        except Cancelled:
+            # the batch is abandoned: its postures are not counted as solved
+            self.emit("cancelled")
+            raise Stop(CANCELLED, "cancelled by request (during a solve batch)") from None
         except SolverUnavailable as exc:
             self.emit("solver_error", message=str(exc))
             raise Stop(SOLVER_ERROR, f"posture solver unavailable: {exc}") from None

@@ -30,7 +30,9 @@ Events (``events(dict)``), each with ``kind``, ``request_id``, ``seq`` (0, 1, 2,
   budget_exhausted {which: "nodes" | "postures" | "time"}
   no_plan {} | cancelled {} | initial_infeasible {status} | solver_error {message}
   finished {status, statistics}             (always last)
-``cancel()`` is polled before each solve batch / expansion.
+``cancel()`` is polled before each solve batch / expansion; a solver may also raise
+``solver_interface.Cancelled`` from ``solve_many`` to stop during a batch (the batch is not
+counted).
 """
 
 from __future__ import annotations

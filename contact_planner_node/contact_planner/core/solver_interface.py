@@ -18,6 +18,12 @@ class SolverUnavailable(RuntimeError):
     the transport, wrong number of results). The plan ends with status ``solver_error``."""
 
 
+class Cancelled(Exception):
+    """``solve_many`` stopped early because the plan was cancelled (or the planner is stopping):
+    the batch's results are discarded and the plan ends with status ``cancelled`` at once,
+    without waiting for the solves still running."""
+
+
 @runtime_checkable
 class PostureSolver(Protocol):
     def solve_many(self, requests: list[dict]) -> list[dict]:

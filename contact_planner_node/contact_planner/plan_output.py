@@ -1,0 +1,151 @@
+"""What a plan sends out: topics while it plans and at its end, and the MCAP bag of the request.
+
+The node publishes, for each planning request, its events and plan (JSON), every posture result
+it receives (JSON), and each solved posture as markers and joint states; a `PlanSession` does
+both the publishing and the recording, so the bag holds exactly what was published, in order,
+with the same time stamps.
+"""
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from .recording import PlanRecorder, topics
+from .recording.topics import rclpy_qos
+from .visualization import PostureVisualizer
+
+# publisher name (private to the node) -> (message class, type name, QoS)
+STREAMS = {
+    "events": (String, topics.STRING, topics.EVENTS_QOS),
+    "plan": (String, topics.STRING, topics.PLAN_QOS),
+    "posture_results": (String, topics.STRING, topics.POSTURE_RESULTS_QOS),
+    # deeper than the module's defaults: the end of a plan draws all its postures at once
+    "markers": (MarkerArray, topics.MARKER_ARRAY, dict(topics.MARKERS_QOS, depth=100)),
+    "joint_states": (JointState, topics.JOINT_STATE, dict(topics.JOINT_STATES_QOS, depth=100)),
+}
+
+
+class PlanOutputs:
+    """The node's publishers of plan output, and the sessions (one per running request)."""
+
+    def __init__(self, node, model_dirs, record: bool, recording_dir):
+        self.node = node
+        self.record = bool(record)
+        self.recording_dir = Path(recording_dir)
+        self.visualizer = PostureVisualizer(model_dirs)
+        self.publishers = {name: node.create_publisher(cls, f"~/{name}", rclpy_qos(qos))
+                           for name, (cls, _type, qos) in STREAMS.items()}
+        self._sessions: set[PlanSession] = set()
+        self._lock = threading.Lock()
+
+    def open(self, request_id: str) -> "PlanSession":
+        session = PlanSession(self, request_id)
+        with self._lock:
+            self._sessions.add(session)
+        return session
+
+    def forget(self, session: "PlanSession"):
+        with self._lock:
+            self._sessions.discard(session)
+
+    def close_all(self):
+        """Finish every open bag (shutdown: SIGINT / SIGTERM)."""
+        with self._lock:
+            sessions = list(self._sessions)
+        for session in sessions:
+            session.close()
+
+
+class PlanSession:
+    """Publishes and records the output of one planning request."""
+
+    def __init__(self, outputs: PlanOutputs, request_id: str):
+        self.outputs = outputs
+        self.recorder = None
+        if outputs.record:
+            self.recorder = PlanRecorder(outputs.recording_dir, request_id or "plan")
+        self._solved = 0
+
+    @property
+    def path(self):
+        return str(self.recorder.path) if self.recorder is not None else None
+
+    # --- what the plan produces ----------------------------------------------------------------
+    def event(self, event: dict):
+        self._send("events", _string(json.dumps(event, allow_nan=False)))
+        if event.get("kind") in ("child_solved", "node_expanded", "finished") and self.recorder:
+            self.recorder.flush()  # one chunk per search step: a crash loses at most one step
+
+    def results(self, results):
+        """Posture results as they arrive from the generators; solved ones are also drawn."""
+        for result in results:
+            self._send("posture_results", _string(json.dumps(result, allow_nan=False)))
+            if result.get("status") == "solved":
+                self._solved += 1
+                self._draw(result, f"solved {{{','.join(result.get('contact_ids', []))}}}")
+
+    def plan(self, plan: dict):
+        """The final plan, then each of its postures drawn in order (the last one stays)."""
+        self._send("plan", _string(json.dumps(plan, allow_nan=False)))
+        for index, posture in enumerate(plan.get("postures", []), start=1):
+            self._draw(posture["result"],
+                       f"{index}: {{{','.join(posture['contacts'])}}} {posture.get('transition') or 'start'}")
+
+    def close(self):
+        if self.recorder is not None:
+            self.recorder.close()
+        self.outputs.forget(self)
+
+    # --- plumbing ------------------------------------------------------------------------------
+    def _draw(self, result, caption):
+        node, visualizer = self.outputs.node, self.outputs.visualizer
+        stamp = node.get_clock().now()
+        try:
+            markers = visualizer.marker_array(result, stamp=stamp.to_msg(), caption=caption)
+            states = visualizer.joint_states(result, stamp=stamp.to_msg())
+        except Exception as exc:  # a model that cannot be drawn must not stop the plan
+            node.get_logger().warning(f"cannot draw posture {caption}: {exc!r}")
+            return
+        self._send("markers", markers)
+        for state in states:
+            self._send("joint_states", state)
+
+    def _send(self, stream: str, msg):
+        publisher = self.outputs.publishers[stream]
+        time_ns = self.outputs.node.get_clock().now().nanoseconds
+        try:
+            publisher.publish(msg)
+        except Exception:  # the context is shutting down; the bag still gets the message
+            pass
+        if self.recorder is not None and not self.recorder.closed:
+            _cls, type_name, qos = STREAMS[stream]
+            try:
+                self.recorder.record(publisher.topic_name, type_name, msg, qos, time_ns)
+            except ValueError:  # closed meanwhile (shutdown)
+                pass
+
+
+class RecordingSolver:
+    """A PostureSolver that hands every batch of results to the session as it arrives."""
+
+    def __init__(self, solver, session: PlanSession):
+        self._solver, self._session = solver, session
+
+    def solve_many(self, requests):
+        results = self._solver.solve_many(requests)
+        self._session.results(results)
+        return results
+
+    def __getattr__(self, name):  # refusals, statistics... of the wrapped solver
+        return getattr(self._solver, name)
+
+
+def _string(text: str) -> String:
+    msg = String()
+    msg.data = text
+    return msg

@@ -1,0 +1,180 @@
+"""Faults (issue 4, item 3): a posture generator killed (SIGKILL), frozen (SIGSTOP) or stopped
+(SIGINT) in the middle of a plan, with and without a second generator; a planner killed in the
+middle of a plan and restarted.
+
+The fault is injected when the planner announces an expansion (`node_expanded`: the batch of
+its children is being sent), so that calls are in flight to the victim. Outcomes, within the
+configured timeouts (posture_call_timeout_s = CALL_TIMEOUT):
+
+* with a second generator: the victim's calls time out (or its service leaves the graph), the
+  children are re-sent to the other generator, the plan reaches its goal with the expected
+  sequence, and the later batches go to the other generator only (the victim is quarantined,
+  or gone);
+* alone: the plan ends with status solver_error and a message naming the service and why;
+  nothing hangs, and once the generator is back (SIGCONT) the planner plans again;
+* a planner restarted after SIGKILL serves again, with no stale state.
+"""
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from tests.robustness.helpers import PlanCall, call_until_answered, events_of, finished, plan
+from tests.support.ros_harness import qos
+from tests.support.verify_posture import validate_json
+
+CALL_TIMEOUT = 6.0
+SOLVE_LIMIT = 4.0
+S2 = "seed_s2_two_platforms"
+S2_PLAN = [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"], ["C4"]]
+PLANNER_PARAMS = {"posture_call_timeout_s": CALL_TIMEOUT, "max_solve_time_s": SOLVE_LIMIT,
+                  "posture_discovery_timeout_s": 2.0, "posture_quarantine_s": 120.0}
+MARGIN = 30.0  # what the rest of a plan may take on a loaded 2-core machine, beyond the timeouts
+
+
+def _subscribe(ros_client, planner):
+    collector = ros_client.subscribe(f"/{planner}/events", qos(depth=1000))
+    collector.wait_matched(1)
+    return collector
+
+
+def _expanding(request_id):
+    return lambda ms: any(m.get("request_id") == request_id and m.get("kind") == "node_expanded"
+                          and m.get("n_children", 0) >= 2 for m in ms)
+
+
+@pytest.fixture
+def solutions(ros_client):
+    """Collectors of /<generator>/solutions, created on demand."""
+    collectors = {}
+
+    def of(name):
+        if name not in collectors:
+            collectors[name] = ros_client.subscribe(f"/{name}/solutions", qos(depth=1000))
+            collectors[name].wait_matched(1)
+        return collectors[name]
+
+    yield of
+    for collector in collectors.values():
+        ros_client.unsubscribe(collector)
+
+
+@pytest.mark.parametrize("fault", ["SIGKILL", "SIGSTOP", "SIGINT"])
+def test_generator_fault_with_a_second_generator(ros_client, nodes, solutions, fault):
+    planner_name = f"contact_planner_{fault.lower()}_two"
+    gens, planner = nodes(generators=("posture_generator_victim", "posture_generator_spare"),
+                          planner=planner_name, planner_overrides=PLANNER_PARAMS)
+    victim, spare = gens
+    spare_solutions = solutions("posture_generator_spare")
+    events = _subscribe(ros_client, planner_name)
+    rid = f"fault-{fault.lower()}-two"
+    call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+    events.wait_for(_expanding(rid), timeout=120)
+    victim.signal_group(getattr(signal, fault))
+    injected = time.monotonic()
+    response, plan_dict = call.wait(CALL_TIMEOUT + MARGIN + 60)
+    assert response.success, response.message
+    validate_json(plan_dict, "plan")
+    assert plan_dict["status"] == "goal_reached", plan_dict["message"]
+    assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
+    # every posture of the plan from the batch after the fault on was solved by the spare
+    after = plan_dict["postures"][2:]
+    spare_ids = {m["request_id"] for m in spare_solutions.wait_for(lambda ms: True, 1)}
+    assert all(p["result"]["request_id"] in spare_ids for p in after)
+    assert call.answered_at - injected < CALL_TIMEOUT + MARGIN + 60
+    received = events.wait_for(finished(rid), timeout=30)
+    kinds = [e["kind"] for e in events_of(received, rid)]
+    assert kinds[0] == "started" and kinds[-1] == "finished"
+    assert planner.alive() and spare.alive()
+    # the planner keeps serving, with the spare only (the victim is quarantined or gone)
+    response, again = plan(ros_client, f"/{planner_name}/plan_contacts",
+                           {"scenario": "seed_s1_one_platform", "request_id": rid + "-again"},
+                           timeout=120)
+    assert response.success and again["status"] == "goal_reached", response.message
+    assert time.monotonic() - call.answered_at < CALL_TIMEOUT + MARGIN + 60
+    ros_client.unsubscribe(events)
+
+
+@pytest.mark.parametrize("fault", ["SIGKILL", "SIGSTOP"])
+def test_generator_fault_alone_ends_with_solver_error(ros_client, nodes, fault):
+    planner_name = f"contact_planner_{fault.lower()}_alone"
+    gens, planner = nodes(generators=("posture_generator_alone",), planner=planner_name,
+                          planner_overrides=PLANNER_PARAMS)
+    (victim,) = gens
+    events = _subscribe(ros_client, planner_name)
+    rid = f"fault-{fault.lower()}-alone"
+    call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+    events.wait_for(_expanding(rid), timeout=120)
+    victim.signal_group(getattr(signal, fault))
+    injected = time.monotonic()
+    # the call in flight times out (or the service vanishes): the plan ends, it does not hang
+    response, plan_dict = call.wait(CALL_TIMEOUT + 30)
+    waited = call.answered_at - injected
+    assert waited < CALL_TIMEOUT + 5.0, waited
+    assert response.success, response.message
+    validate_json(plan_dict, "plan")
+    assert plan_dict["status"] == "solver_error", plan_dict["message"]
+    message = plan_dict["message"]
+    assert "/posture_generator_alone/solve_posture" in message, message
+    assert "timed out after 6 s" in message or "disappeared from the graph" in message, message
+    assert plan_dict["postures"] and plan_dict["postures"][0]["contacts"] == ["C1"]
+    received = events.wait_for(finished(rid), timeout=30)
+    kinds = [e["kind"] for e in events_of(received, rid)]
+    assert kinds[-2:] == ["solver_error", "finished"], kinds
+    assert planner.alive()
+    if fault == "SIGSTOP":
+        # the generator comes back: the planner uses it again (a quarantined service is still
+        # used when it is the only one), and the plan succeeds
+        victim.signal_group(signal.SIGCONT)
+        response, again = plan(ros_client, f"/{planner_name}/plan_contacts",
+                               {"scenario": "seed_s1_one_platform", "request_id": rid + "-back"},
+                               timeout=120)
+        assert response.success and again["status"] == "goal_reached", response.message
+    ros_client.unsubscribe(events)
+
+
+def test_planner_restarted_after_a_crash_serves_again(ros_client, nodes, ros_log_dir):
+    from contact_planning_interfaces.srv import CancelPlan, PlanContacts
+    from tests.support.ros_harness import contact_planner_process, started
+    planner_name = "contact_planner_restart"
+    gens, planner = nodes(generators=("posture_generator_r1", "posture_generator_r2"),
+                          planner=planner_name, planner_overrides=PLANNER_PARAMS)
+    service = f"/{planner_name}/plan_contacts"
+    events = _subscribe(ros_client, planner_name)
+    rid = "restart"
+    PlanCall(ros_client, service, {"scenario": S2, "strategy": "optimal", "request_id": rid},
+             timeout=60)
+    events.wait_for(lambda ms: any(m.get("request_id") == rid and m.get("kind") == "child_solved"
+                                   for m in ms), timeout=120)
+    planner.signal_group(signal.SIGKILL)
+    planner.proc.wait(timeout=10)
+    assert planner.returncode == -signal.SIGKILL
+    ros_client.unsubscribe(events)
+
+    restarted = contact_planner_process(ros_log_dir, name=planner_name,
+                                        overrides=PLANNER_PARAMS)
+    started([restarted], ros_client, [(PlanContacts, service)])
+    try:
+        events = _subscribe(ros_client, planner_name)
+        # no stale state: nothing is running, and the crashed plan's request_id is free
+        status = call_until_answered(ros_client, CancelPlan, f"/{planner_name}/cancel",
+                                     CancelPlan.Request())
+        assert not status.success and status.message == "no plan is running"
+        refused = call_until_answered(ros_client, PlanContacts, service,
+                                      PlanContacts.Request(request_json="{}"))
+        assert refused.error_code == "SCHEMA_VIOLATION"
+        response, plan_dict = plan(ros_client, service, {"scenario": "seed_s1_one_platform",
+                                                         "request_id": rid}, timeout=120)
+        assert response.success, response.message
+        assert plan_dict["status"] == "goal_reached" and plan_dict["request_id"] == rid
+        received = events.wait_for(finished(rid), timeout=30)
+        mine = events_of(received, rid)
+        assert [e["seq"] for e in mine] == list(range(len(mine)))  # one run, from seq 0
+        assert all(g.alive() for g in gens)
+        ros_client.unsubscribe(events)
+    finally:
+        restarted.stop()

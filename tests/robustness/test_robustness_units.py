@@ -1,0 +1,345 @@
+"""Unit tests (no ROS graph) of the pieces behind the robustness guarantees: the URDF scan and
+the limits (core/limits.py), request parsing (service_core.parse_json_request), the plan queue
+(planning_service.PlanQueue), the posture client's dispatch, timeouts, quarantine and
+cancellation (posture_client.ServicePostureSolver, with a fake node), and the search core's
+answer to a cancelled batch.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+
+from posture_generator.core import ModelLibrary, RequestError, System
+from posture_generator.core.limits import Limits, parse_urdf, scan_scenario
+from posture_generator.service_core import parse_json_request
+from tests.support.ros_harness import REPO
+
+CONFIG = REPO / "config"
+
+
+# --------------------------------------------------------------------------------------------
+# URDF scan and limits
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def library():
+    return ModelLibrary([str(CONFIG)], [str(CONFIG / "scenarios")])
+
+
+@pytest.mark.parametrize("name", ["seed_s1_one_platform", "seed_s2_two_platforms",
+                                  "biped_standing", "panda_ur5_box_handover"])
+def test_scan_matches_the_system(library, name):
+    """Joints and collision pairs counted from the XML match what Pinocchio builds (pairs: an
+    upper bound, equal when the scenario excludes none)."""
+    scenario = library.load_scenario(name)
+    shape = scan_scenario(scenario, library, Limits())
+    system = System(scenario, library)
+    dofs = sum(len(e.actuated_joints) + (1 if e.root_joint_id else 0)
+               for e in system.entities.values())
+    assert shape.joints() == dofs
+    pairs = len(system.collision_pairs([]))
+    assert shape.collision_pairs() >= pairs
+    if not scenario.get("collision", {}).get("exclude"):
+        assert shape.collision_pairs() == pairs
+
+
+BAD_URDF = [
+    ("", "empty model"),
+    ("<robot name='x'><link name='a'>", "not well-formed"),
+    ("<robot name='x'/>", "no <link>"),
+    ("<sdf/>", "root element is <sdf>"),
+    ("<robot><link name='a'/><link name='a'/></robot>", "defined twice"),
+    ("<robot><link/></robot>", "has no name"),
+    ("<robot><link name='a'/><link name='b'/></robot>", "2 root links"),
+    ("<robot><link name='a'/><link name='b'/><joint name='j' type='fixed'><parent link='a'/>"
+     "<child link='b'/></joint><joint name='k' type='fixed'><parent link='b'/>"
+     "<child link='a'/></joint></robot>", "no root link"),
+    ("<robot><link name='a'/><joint name='j' type='revolute'><parent link='a'/>"
+     "<child link='z'/></joint></robot>", "child link 'z'"),
+    ("<robot><link name='a'/><link name='b'/><joint name='j' type='screw'><parent link='a'/>"
+     "<child link='b'/></joint></robot>", "type 'screw'"),
+    ('<!DOCTYPE r [<!ENTITY e "x">]><robot name="&e;"><link name="a"/></robot>', "DTD"),
+]
+
+
+@pytest.mark.parametrize("xml, words", BAD_URDF)
+def test_bad_urdf_is_invalid_model(xml, words):
+    with pytest.raises(RequestError) as info:
+        parse_urdf(xml, "system/entities/x/model")
+    assert info.value.code == "INVALID_MODEL" and info.value.field == "system/entities/x/model"
+    assert words in info.value.message, info.value.message
+
+
+def test_rigid_bodies_follow_fixed_joints():
+    xml = ("<robot name='r'><link name='base'/><link name='plate'/><link name='arm'/>"
+           "<link name='hand'/><joint name='f' type='fixed'><parent link='base'/>"
+           "<child link='plate'/></joint><joint name='r1' type='revolute'><parent link='plate'/>"
+           "<child link='arm'/></joint><joint name='f2' type='fixed'><parent link='arm'/>"
+           "<child link='hand'/></joint></robot>")
+    shape = parse_urdf(xml, "m")
+    assert shape.body_of == {"base": "base", "plate": "base", "arm": "arm", "hand": "arm"}
+    assert shape.parent_body == {"base": None, "arm": "base"}
+    assert shape.movable_joints == 1 and shape.links == 4
+
+
+def test_a_deep_chain_does_not_exhaust_the_recursion_limit():
+    n = 5000
+    links = "".join(f"<link name='l{i}'/>" for i in range(n + 1))
+    joints = "".join(f"<joint name='j{i}' type='fixed'><parent link='l{i}'/>"
+                     f"<child link='l{i + 1}'/></joint>" for i in range(n))
+    shape = parse_urdf(f"<robot name='deep'>{links}{joints}</robot>", "m")
+    assert shape.links == n + 1 and len(set(shape.body_of.values())) == 1
+
+
+@pytest.mark.parametrize("text, code, field", [
+    ("[" * 40 + "]" * 40, "REQUEST_TOO_LARGE", "0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/0/"
+                                               "0/0/0/0/0/0/0"),
+    ("[" * 100000 + "]" * 100000, "REQUEST_TOO_LARGE", "request_json"),
+    ('{"a": 1' + "0" * 400 + "}", "NOT_FINITE", "a"),
+    ('{"a": 1' + "0" * 5000 + "}", "NOT_FINITE", "request_json"),
+    ('{"a": -1e999}', "NOT_FINITE", "a"),
+    ('{"a": [1, NaN]}', "NOT_FINITE", "a/1"),
+    ("x" * 2000, "REQUEST_TOO_LARGE", "request_json"),
+])
+def test_parse_json_request_refusals(text, code, field):
+    with pytest.raises(RequestError) as info:
+        parse_json_request(text, 1024 if len(text) == 2000 else 10_000_000,
+                           field="request_json", max_depth=32)
+    assert (info.value.code, info.value.field) == (code, field), info.value
+
+
+# --------------------------------------------------------------------------------------------
+# The plan queue
+# --------------------------------------------------------------------------------------------
+class _Problem:
+    def __init__(self, rid):
+        self.request_id = rid
+        self.strategy = "greedy"
+
+
+def _queue(max_running, max_queued, release):
+    from contact_planner.planning_service import PlanQueue
+    order = []
+
+    def run(job):
+        order.append(("start", job.request_id))
+        while not job.token.is_set() and not release.is_set():
+            time.sleep(0.005)
+        order.append(("end", job.request_id))
+        return {"status": "cancelled" if job.token.is_set() else "goal_reached",
+                "request_id": job.request_id}
+
+    return PlanQueue(max_running, max_queued, run), order
+
+
+def test_plan_queue_order_busy_in_use_and_cancel():
+    from contact_planner.planning_service import PlanJob
+    release = threading.Event()
+    queue, order = _queue(1, 1, release)
+    done = {}
+    jobs = [PlanJob(_Problem(r), on_done=lambda plan, r=r: done.__setitem__(r, plan))
+            for r in ("a", "b")]
+    for job in jobs:
+        queue.submit(job)
+    with pytest.raises(RequestError) as info:
+        queue.submit(PlanJob(_Problem("a")))
+    assert info.value.code == "REQUEST_ID_IN_USE"
+    deadline = time.monotonic() + 5
+    while queue.request_ids() != {"running": ["a"], "queued": ["b"]}:
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    with pytest.raises(RequestError) as info:
+        queue.submit(PlanJob(_Problem("c")))
+    assert info.value.code == "BUSY"
+    # a queued plan cancelled is answered at once, in the cancelling thread
+    assert [j.request_id for j in queue.cancel("b")] == ["b"]
+    assert done["b"]["status"] == "cancelled"
+    release.set()
+    deadline = time.monotonic() + 5
+    while "a" not in done:
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    assert done["a"]["status"] == "goal_reached"
+    assert order[0] == ("start", "a")
+    queue.stop()
+
+
+# --------------------------------------------------------------------------------------------
+# The posture client with a fake node
+# --------------------------------------------------------------------------------------------
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def warning(self, text):
+        self.lines.append(text)
+
+    info = warning
+
+
+class _Client:
+    def __init__(self, node, name):
+        self.node, self.name = node, name
+        self.pending = []
+
+    def service_is_ready(self):
+        return self.name in self.node.alive
+
+    def call_async(self, request):
+        from rclpy.task import Future
+        future = Future()
+        self.pending.append(future)
+        self.node.sent.append((self.name, json.loads(request.problem_json)))
+        behaviour = self.node.behaviour.get(self.name, "answer")
+        if behaviour == "answer":
+            threading.Timer(self.node.delay, self._answer, (future, request)).start()
+        return future
+
+    def _answer(self, future, request):
+        from contact_planning_interfaces.srv import SolvePosture
+        problem = json.loads(request.problem_json)
+        response = SolvePosture.Response()
+        response.success = True
+        response.result_json = json.dumps({"status": "solved",
+                                           "request_id": problem["request_id"],
+                                           "by": self.name})
+        if not future.done():
+            future.set_result(response)
+
+    def remove_pending_request(self, future):
+        if future in self.pending:
+            self.pending.remove(future)
+
+
+class _FakeNode:
+    def __init__(self, services, behaviour=None, delay=0.05):
+        self.alive = set(services)
+        self.behaviour = dict(behaviour or {})
+        self.delay = delay
+        self.sent = []
+        self.logger = _Logger()
+        self.clients = {}
+
+    def get_service_names_and_types(self):
+        return [(n, ["contact_planning_interfaces/srv/SolvePosture"]) for n in sorted(self.alive)]
+
+    def create_client(self, _type, name, callback_group=None):
+        self.clients[name] = _Client(self, name)
+        return self.clients[name]
+
+    def get_logger(self):
+        return self.logger
+
+
+def _requests(n, rid="r"):
+    return [{"scenario": "s", "contacts": ["C1"], "request_id": f"{rid}/{i}"} for i in range(n)]
+
+
+def _solver(node, **kwargs):
+    from contact_planner.posture_client import ServicePostureSolver
+    kwargs.setdefault("call_timeout_s", 0.5)
+    kwargs.setdefault("discovery_timeout_s", 0.2)
+    return ServicePostureSolver(node, **kwargs)
+
+
+def test_batch_is_spread_over_the_services():
+    node = _FakeNode(["/a", "/b"])
+    results = _solver(node).solve_many(_requests(6))
+    assert [r["request_id"] for r in results] == [f"r/{i}" for i in range(6)]
+    by = [r["by"] for r in results]
+    assert by.count("/a") == 3 and by.count("/b") == 3
+
+
+def test_a_silent_service_times_out_is_retried_elsewhere_and_quarantined():
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent"})
+    solver = _solver(node, quarantine_s=60.0)
+    results = solver.solve_many(_requests(4))
+    assert all(r["by"] == "/b" for r in results)
+    assert "/a" in solver.quarantined()
+    sent_before = len([s for s in node.sent if s[0] == "/a"])
+    results = solver.solve_many(_requests(4, "s"))  # the next batch avoids /a
+    assert all(r["by"] == "/b" for r in results)
+    assert len([s for s in node.sent if s[0] == "/a"]) == sent_before
+
+
+def test_alone_a_silent_service_ends_the_batch_with_solver_unavailable():
+    from contact_planner.core.solver_interface import SolverUnavailable
+    node = _FakeNode(["/a"], behaviour={"/a": "silent"})
+    solver = _solver(node)
+    started = time.monotonic()
+    with pytest.raises(SolverUnavailable) as info:
+        solver.solve_many(_requests(2))
+    assert time.monotonic() - started < 2.0
+    assert "/a timed out after 0.5 s" in str(info.value)
+    # quarantined, it is still tried when it is the only one: once it answers, all is well
+    node.behaviour["/a"] = "answer"
+    assert all(r["by"] == "/a" for r in solver.solve_many(_requests(2, "t")))
+    assert solver.quarantined() == {}
+
+
+def test_cancel_abandons_the_batch_at_once_and_keeps_the_load_counted():
+    from contact_planner.core.solver_interface import Cancelled
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent", "/b": "silent"})
+    solver = _solver(node, call_timeout_s=30.0)
+    flag = threading.Event()
+    threading.Timer(0.2, flag.set).start()
+    started = time.monotonic()
+    with pytest.raises(Cancelled):
+        solver.solve_many(_requests(3), flag.is_set)
+    assert time.monotonic() - started < 0.5
+    assert solver.load() == {"/a": 1, "/b": 1}  # the abandoned calls still occupy both
+    node.behaviour["/b"] = "answer"
+    # /b's abandoned call answers late: its load is released, /a stays busy
+    node.clients["/b"]._answer(node.clients["/b"].pending[0],
+                               _request_text({"request_id": "late"}))
+    node.delay = 0.01
+    results = solver.solve_many(_requests(2, "u"))
+    assert all(r["by"] == "/b" for r in results)
+    assert solver.load()["/a"] == 1
+
+
+def _request_text(problem):
+    from contact_planning_interfaces.srv import SolvePosture
+    request = SolvePosture.Request()
+    request.problem_json = json.dumps(problem)
+    return request
+
+
+def test_no_service_at_all_is_reported_after_the_discovery_timeout():
+    from contact_planner.core.solver_interface import SolverUnavailable
+    node = _FakeNode([])
+    with pytest.raises(SolverUnavailable) as info:
+        _solver(node).solve_many(_requests(1))
+    assert "available after 0.2 s" in str(info.value)
+
+
+# --------------------------------------------------------------------------------------------
+# The search core: a cancelled batch
+# --------------------------------------------------------------------------------------------
+def test_search_answers_cancelled_with_partial_statistics():
+    from contact_planner.core import search
+    from contact_planner.core.problem import PlanningProblem
+    from contact_planner.core.solver_interface import Cancelled
+
+    class Solver:
+        calls = 0
+
+        def solve_many(self, requests):
+            Solver.calls += 1
+            if Solver.calls > 1:
+                raise Cancelled("cancelled")
+            return [{"status": "solved", "request_id": r["request_id"], "contacts": [],
+                     "entities": {}, "objective": {"total": 0.0, "object_distance": 0.0,
+                                                   "torque": 0.0}} for r in requests]
+
+    problem = PlanningProblem.from_dict({
+        "scenario": "x", "contacts": {"C1": ["a", "b"], "C2": ["c", "d"]},
+        "initial_posture": ["C1"], "final_posture": ["C2"], "request_id": "p"})
+    events = []
+    plan = search.plan(problem, Solver(), events.append)
+    assert plan["status"] == "cancelled"
+    assert plan["statistics"]["postures_solved"] == 1  # the root; the batch is not counted
+    assert plan["statistics"]["nodes_expanded"] == 1
+    assert [e["kind"] for e in events][-2:] == ["cancelled", "finished"]
