@@ -19,11 +19,12 @@ Contract of :meth:`PostureService.handle` (the fields of the SolvePosture respon
 
 Order of the checks (each refusal is cheap compared with a solve): size in bytes, strict JSON,
 nesting depth, finite numbers, the request schema, magnitudes (every number within
-limits.MAX_MAGNITUDE, quaternions of non-zero norm: SCHEMA_VIOLATION), the scenario (named or inline: schema,
-entity and contact counts, every model read through the ModelLibrary's path rules and scanned
-as URDF, links, joints and collision pairs, surfaces' entities and links), then the posture
-(unknown contacts, a surface used twice, a contact whose surfaces cannot meet). The time limit
-a request asks (options.time_limit_s, default 10 s) is clamped to ``max_solve_time_s``.
+limits.MAX_MAGNITUDE, quaternions of non-zero norm: SCHEMA_VIOLATION), the scenario (named or
+inline: schema, entity and contact counts, every model read through the ModelLibrary's path
+rules and scanned as URDF, links, joints and collision pairs, surfaces' entities and links),
+then the posture (unknown contacts, a surface used twice, a contact whose surfaces cannot
+meet). The time limit a request asks (options.time_limit_s, default 10 s) is clamped to
+``max_solve_time_s``.
 
 Nothing a request contains can crash the service: unexpected exceptions become INTERNAL_ERROR.
 """

@@ -82,11 +82,18 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
     collectors = {topic: RawCollector(ros_client.node, topic, message_class(kind),
                                       transient_local=(topic == topics.PLAN))
                   for topic, kind in topics.TYPES.items()}
+    # Matching is not symmetric in time: the subscriber may see the publisher before the
+    # publisher sees the subscriber, and a message sent in between is lost. A first small plan
+    # that reaches every topic proves both sides matched; its messages are then dropped.
+    plan(ros_client, {"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 1},
+                      "request_id": "record-warm-up"})
+    deadline = time.monotonic() + 60
+    while not all(c.snapshot() for c in collectors.values()):
+        assert time.monotonic() < deadline, "planner topics never reached the subscriber"
+        time.sleep(0.05)
     for collector in collectors.values():
-        deadline = time.monotonic() + 30
-        while collector.subscription.get_publisher_count() < 1:
-            assert time.monotonic() < deadline, "planner publishers not matched"
-            time.sleep(0.02)
+        with collector._lock:
+            collector.messages.clear()
     result = plan(ros_client, {"scenario": "seed_s1_one_platform", "strategy": "greedy",
                                "request_id": "record-s1"})
     assert result["status"] == "goal_reached"

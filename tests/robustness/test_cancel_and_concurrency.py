@@ -13,7 +13,6 @@ only posture service does not exist, so that its plans wait, cheaply, until canc
 """
 from __future__ import annotations
 
-import json
 import time
 
 import pytest

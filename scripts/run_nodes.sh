@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The suite without `ros2 launch` (what planning.launch.py starts): N posture generators and the
+# planner, from the same entry points and parameter files, until Ctrl-C (SIGINT/SIGTERM stop
+# every node cleanly; the planner finishes its bags).
+#
+#   bash scripts/run_nodes.sh [num_generators]        # default 1
+#
+# Extra generators are named posture_generator_2, _3, ... and serve /posture_generator_<i>/...;
+# they read a copy of config/params/posture_generator.yaml keyed by their name.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
+bash "$ROOT/scripts/setup.sh" >/dev/null
+# shellcheck source=/dev/null
+source "$ROOT/env.sh"
+cd "$ROOT"
+
+count="${1:-1}"
+params="$ROOT/config/params"
+work="$(mktemp -d)"
+pids=()
+stop() {
+  kill -INT "${pids[@]}" 2>/dev/null || true
+  wait "${pids[@]}" 2>/dev/null || true
+  rm -rf "$work"
+}
+trap stop INT TERM EXIT
+
+python -m posture_generator.posture_generator_node --ros-args \
+  --params-file "$params/posture_generator.yaml" &
+pids+=($!)
+for i in $(seq 2 "$count"); do
+  sed "s/^posture_generator:/posture_generator_$i:/" "$params/posture_generator.yaml" \
+    > "$work/posture_generator_$i.yaml"
+  python -m posture_generator.posture_generator_node --ros-args \
+    --params-file "$work/posture_generator_$i.yaml" -r "__node:=posture_generator_$i" &
+  pids+=($!)
+done
+python -m contact_planner.contact_planner_node --ros-args \
+  --params-file "$params/contact_planner.yaml" &
+pids+=($!)
+echo "run_nodes: $count posture generator(s) and the planner (ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}); Ctrl-C stops them"
+wait
