@@ -21,7 +21,6 @@ DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restar
 ACTIVATION_DISTANCE = 0.3
 MAX_COLLISION_ROUNDS = 4
 
-EXTRA_IPOPT_OPTIONS: dict = {}  # for experiments and benchmarks
 IPOPT_SOLVED = (0, 1)
 IPOPT_INFEASIBLE = (2, 3, 4, -2)
 IPOPT_ITERATIONS = (-1,)
@@ -301,8 +300,6 @@ class PostureGenerator:
         problem.add_option("fixed_variable_treatment", "make_parameter")
         problem.add_option("bound_push", 1e-6)
         problem.add_option("bound_frac", 1e-6)
-        for key, value in EXTRA_IPOPT_OPTIONS.items():
-            problem.add_option(key, value)
         # The goal term can start in the thousands (a goal metres away, weight 100): scale the
         # objective to order one at the start so that it does not swamp the constraints.
         nlp.objective_scale = 1.0 / max(1.0, abs(nlp.objective(np.clip(x0, nlp.lb, nlp.ub))))
