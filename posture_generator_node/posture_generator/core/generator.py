@@ -79,20 +79,7 @@ class PostureGenerator:
         # quasi-Newton run that does not settle still returns a valid, improved posture.
         feasibility = {"object_distance": 0.0, "torque": 0.0,
                        "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
-        phase1 = None
-        for start in self._starts(q_ref, int(options["restarts"])):
-            attempt = self._solve_phase(problem, *self._starting_point(start, contacts, fixed,
-                                                                        candidates, margin),
-                                        feasibility)
-            if phase1 is not None:
-                attempt.iterations += phase1.iterations
-            phase1 = attempt
-            if attempt.status in ("solved", "time_limit"):
-                break
-        if phase1.status == "iteration_limit":
-            # A local solver never proves infeasibility; a whole iteration budget without one
-            # point that satisfies every constraint is our verdict that none is within reach.
-            phase1.status = "infeasible"
+        phase1 = self._find_feasible(problem, q_ref, feasibility, int(options["restarts"]))
         final = phase1
         if phase1.status == "solved":
             problem.max_iterations = int(options["optimization_iterations"])
@@ -108,6 +95,24 @@ class PostureGenerator:
                   "collision_pairs_checked": len(candidates),
                   "collision_pairs_constrained": len(final.active)}
         return build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+
+    def _find_feasible(self, problem, q_ref, weights, restarts):
+        """Phase 1 from the request's guess, then (multi-start) from the scenario's."""
+        phase = None
+        for start in self._starts(q_ref, restarts):
+            attempt = self._solve_phase(problem, *self._starting_point(
+                start, problem.contacts, problem.fixed, problem.candidates, problem.margin),
+                weights)
+            if phase is not None:
+                attempt.iterations += phase.iterations
+            phase = attempt
+            if attempt.status in ("solved", "time_limit"):
+                break
+        if phase.status == "iteration_limit":
+            # A local solver never proves infeasibility; a whole iteration budget without one
+            # point that satisfies every constraint is our verdict that none is within reach.
+            phase.status = "infeasible"
+        return phase
 
     def _starts(self, q_ref, restarts):
         """The requested initial guess, then (multi-start) the scenario's own initial guess."""
