@@ -409,7 +409,9 @@ def test_planner_exits_cleanly_on_sigterm_while_planning(ros_client, ros_log_dir
         ros_client.client(PlanContacts, service).call_async(msg)
         received = own_events.wait_for(lambda ms: any(m.get("kind") == "child_solved"
                                                       for m in ms), timeout=120)
-        assert received[0]["kind"] == "started"
+        # mid-plan: a posture is solved and the plan is not finished (the first event, sent
+        # right after discovery, may be lost before the planner's side has matched us)
+        assert not any(m.get("kind") == "finished" for m in received)
         planner.signal_group(signal.SIGTERM)
         assert planner.proc.wait(timeout=30) == 0, planner.describe()
         ros_client.unsubscribe(own_events)
