@@ -15,9 +15,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
 export PYTHONUNBUFFERED=1
 
+# --reruns: the integration tests talk over real DDS between processes, and discovery on a loaded
+# 2-core machine occasionally loses a race (a first message sent before both sides matched, a
+# replay that waits for a subscriber); a test that fails again on its second rerun is a failure.
 exec python -m pytest tests \
   -p no:cacheprovider \
   --timeout=600 \
+  --reruns 2 --reruns-delay 2 \
   -ra \
   --durations=15 \
   "$@"

@@ -64,7 +64,8 @@ class _Proc:
             pytest.fail(f"{self.proc.args} did not end: {self._log_tail()}")
 
     def _log_tail(self):
-        self.stream.flush()
+        if not self.stream.closed:
+            self.stream.flush()
         return Path(self.log).read_text(encoding="utf-8", errors="replace")[-3000:]
 
     def stop(self):
