@@ -193,6 +193,54 @@ def test_objective_gradient_matches_finite_differences(probe):
             f"{grad[np.argmax(error)]:.9g}, finite differences {grad_fd[np.argmax(error)]:.9g}")
 
 
+HESSIAN_RTOL = 1e-4   # |H_fd - H| <= HESSIAN_RTOL * (1 + max |H|); gravity is itself differenced
+
+
+def _lagrangian_gradient(nlp, x, multipliers, objective_factor):
+    nlp._cached_x = None
+    nlp._evaluate(x)
+    return objective_factor * nlp.grad + np.bincount(
+        nlp.cols, weights=nlp.jac_values * multipliers[nlp.rows], minlength=nlp.n)
+
+
+@pytest.mark.parametrize("part", ["objective"] + [k for k in BLOCK_KINDS if k != "CollisionMargins"])
+def test_lagrangian_hessian_matches_finite_differences(probe, part):
+    """The exact Hessian (option hessian: exact), one part of the Lagrangian at a time, against
+    central differences of the analytic gradient and Jacobian. Collision rows are left out: their
+    curvature is the fixed-core-point approximation (constraints.CollisionMargins.add_hessian)."""
+    nlp = probe.nlp
+    rng = np.random.default_rng(7)
+    for index, point in enumerate(probe.points):
+        x = point["x"]
+        multipliers = np.where(probe.kinds == part, rng.normal(size=nlp.m), 0.0)
+        objective_factor = 0.7 if part == "objective" else 0.0
+        nlp._cached_x = None
+        hessian = nlp.lagrangian_hessian(x, multipliers, objective_factor)
+        hessian_fd = np.zeros_like(hessian)
+        for i in range(nlp.n):
+            h = FD_STEP * max(1.0, abs(x[i]))
+            xp, xm = x.copy(), x.copy()
+            xp[i] += h
+            xm[i] -= h
+            hessian_fd[:, i] = (_lagrangian_gradient(nlp, xp, multipliers, objective_factor)
+                                - _lagrangian_gradient(nlp, xm, multipliers, objective_factor)) / (2 * h)
+        hessian_fd = 0.5 * (hessian_fd + hessian_fd.T)
+        error = np.abs(hessian - hessian_fd) / (1.0 + np.abs(hessian_fd).max())
+        r, c = np.unravel_index(np.argmax(error), error.shape)
+        assert error.max() <= HESSIAN_RTOL, (
+            f"{part} at point {index}: entry ({r}, {c}) analytic {hessian[r, c]:.9g}, finite "
+            f"differences {hessian_fd[r, c]:.9g} (relative error {error.max():.2e})")
+        assert np.abs(hessian_fd).max() > 1e-6, f"{part}: the check saw no curvature at all"
+
+
+def test_hessian_structure_is_the_lower_triangle(probe):
+    nlp = probe.nlp
+    rows, cols = nlp.hessianstructure()
+    assert len(rows) == nlp.n * (nlp.n + 1) // 2 and np.all(rows >= cols)
+    values = nlp.hessian(probe.points[0]["x"], np.ones(nlp.m), 1.0)
+    assert values.shape == rows.shape and np.all(np.isfinite(values))
+
+
 def test_objective_has_its_terms(probe):
     """The s1 probe exercises the object-distance term, both exercise the torque term."""
     nlp = probe.nlp

@@ -220,6 +220,15 @@ def test_biped_one_foot(biped_chain):
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("scenario,contacts", [("seed_s1_one_platform", ["C1", "C2"]),
+                                               (BIPED, ["L", "R"])])
+def test_exact_hessian_option_solves(scenario, contacts):
+    """options.hessian = exact: Ipopt on the analytic Hessian reaches a verified posture too."""
+    request = {**child_request(scenario, contacts), "options": {"hessian": "exact"}}
+    result = generator(scenario).solve(request)
+    assert_verified(result)
+
+
 @pytest.mark.parametrize("scenario", SEED_SCENARIOS)
 def test_seed_initial_posture(scenario):
     system = generator(scenario).system

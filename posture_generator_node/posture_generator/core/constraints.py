@@ -2,18 +2,22 @@
 
 Each block has a size, bounds, a fixed sparsity `structure(layout)` (rows x variables) and
 `calc(kin, x)` returning its values and a dense Jacobian (q-columns with respect to the tangent v;
-the NLP maps them to its variables). Forces are world-frame variables at the corners of surface A
-(the force A applies on B); the location (x, y, theta) places A's centre on B's surface.
+the NLP maps them to its variables), and `add_hessian(kin, curv, x, multipliers, hessian)` adding
+the second derivatives of multipliers . values in the same coordinates (see curvature.py).
+Forces are world-frame variables at the corners of surface A (the force A applies on B); the
+location (x, y, theta) places A's centre on B's surface.
 """
 import coal
 import numpy as np
 import pinocchio as pin
 
+from .curvature import cross, deeper_dof, wrench_on_twist
 from .spatial import FLIP_X, rot_z, skew
 
 CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
 CONE_SMOOTHING = 1e-3  # N: keeps the cone's gradient defined at zero force
 INF = 2e19
+CURVATURE_DISTANCE = 0.05  # m: collision pairs this close to their margin enter the Hessian
 
 
 class Layout:
@@ -60,6 +64,8 @@ class ContactPose:
         self.size = 6
         self.lower = np.zeros(6)
         self.upper = np.zeros(6)
+        self.mask_a = system.support_mask[contact.a.joint_id].astype(float)
+        self.mask_b = system.support_mask[contact.b.joint_id].astype(float)
 
     def structure(self):
         s = np.zeros((6, self.layout.n), bool)
@@ -93,6 +99,58 @@ class ContactPose:
         jac[3:, loc_cols + 2] = -jlog @ error.T @ target.T @ np.array([0.0, 0.0, 1.0])
         return values, jac
 
+    def add_hessian(self, kin, curv, x, multipliers, hessian):
+        """Position rows as products of body-attached vectors and points, orientation via log."""
+        a, b = self.contact.a, self.contact.b
+        nv = self.layout.nv
+        theta_col = self.layout.location(self.contact.id).start + 2
+        placement_a, placement_b = kin.frame(a.frame_id), kin.frame(b.frame_id)
+        r_a, r_b = placement_a.rotation, placement_b.rotation
+        mask_a, mask_b = self.mask_a[None], self.mask_b[None]
+        # position rows: (R_B lambda) . (p_A - p_B), a direction of B times points of A and B
+        c = r_b @ multipliers[:3]
+        hessian[:nv, :nv] += curv.products((c[None], mask_b, False),
+                                           (placement_a.translation[None], mask_a, True))
+        hessian[:nv, :nv] += curv.products((-c[None], mask_b, False),
+                                           (placement_b.translation[None], mask_b, True))
+        self._add_orientation_hessian(curv, r_a, r_b, x[theta_col], multipliers[3:], hessian,
+                                      theta_col)
+
+    def _add_orientation_hessian(self, curv, r_a, r_b, theta, lam, hessian, theta_col):
+        """lambda . log(E), E = T(theta)^T R_B^T R_A, each variable turning E on the right.
+
+        Dof l turns E by e_l = R_A^T (w_l on A - w_l on B), theta by e_theta = E^T z, so
+        D_m D_l = e_m^T M e_l + (R_A Jlog^T lambda) . R_A D_m e_l with M the derivative of
+        lambda^T Jlog(E exp(u)) in u, taken by central differences of pinocchio's Jlog3.
+        """
+        nv = self.layout.nv
+        target = rot_z(theta) @ FLIP_X
+        error = target.T @ r_b.T @ r_a
+        jlog = pin.Jlog3(error)
+        turns = np.empty((nv + 1, 3))          # rows e_l (dofs), then e_theta
+        relative = self.mask_a - self.mask_b
+        world_turns = curv.ang * relative[:, None]                    # delta_l, world frame
+        turns[:nv] = world_turns @ r_a
+        turns[nv] = error.T @ np.array([0.0, 0.0, 1.0])
+        step = 1e-5
+        change = np.empty((3, 3))
+        for k in range(3):
+            offset = np.zeros(3)
+            offset[k] = step
+            change[k] = lam @ (pin.Jlog3(error @ pin.exp3(offset))
+                               - pin.Jlog3(error @ pin.exp3(-offset))) / (2.0 * step)
+        k_full = turns @ change @ turns.T                              # [m, l] over dofs+theta
+        gamma = r_a @ jlog.T @ lam
+        ang = curv.ang
+        # R_A D_m e_l = -[A moves m] w_m x delta_l + (mask_a - mask_b)_l moves(l, m) w_m x w_l
+        k_full[:nv, :nv] += (-self.mask_a[:, None] * (ang @ cross(world_turns, gamma).T)
+                             + relative[None, :] * curv.moves_t
+                             * (ang @ cross(ang, gamma).T))
+        # D_m e_theta = -e_m x e_theta (E turned by dof m), D_theta of either is zero
+        k_full[:nv, nv] += -(cross(turns[:nv], turns[nv][None])) @ (jlog.T @ lam)
+        rows = np.r_[np.arange(nv), theta_col]
+        hessian[np.ix_(rows, rows)] += k_full
+
 
 class PatchInside:
     """A's four corners lie inside B's rectangle (8 inequalities on the location)."""
@@ -125,6 +183,14 @@ class PatchInside:
         jac[0::2, start + 2] = -a * s + b * c
         jac[1::2, start + 2] = a * c + b * s
         return values, jac
+
+    def add_hessian(self, kin, curv, x, multipliers, hessian):
+        col = self.layout.location(self.contact.id).start + 2
+        theta = x[col]
+        c, s = np.cos(theta), np.sin(theta)
+        a, b = self.corners[:, 0], self.corners[:, 1]
+        hessian[col, col] += (multipliers[0::2] @ (-a * c - b * s)
+                              + multipliers[1::2] @ (-a * s + b * c))
 
 
 class FrictionCones:
@@ -160,6 +226,32 @@ class FrictionCones:
             jac[k, cols] = mu * normal - tangential / s
             jac[k, :self.layout.nv] = (mu * f + fn * f / s) @ dnormal
         return values, jac
+
+    def add_hessian(self, kin, curv, x, multipliers, hessian):
+        """g = mu h - s(f, h) with h = n(q) . f: chain rule through (f, h), plus h's curvature."""
+        mu, nv = self.contact.mu, self.layout.nv
+        mask = self.system.support_mask[self.contact.a.joint_id].astype(float)[None]
+        normal = kin.frame(self.contact.a.frame_id).rotation[:, 2]
+        d_normal = curv.first(normal[None], mask, False)[0]           # nv x 3
+        weight = np.zeros(3)
+        for k in range(4):
+            cols = self.layout.force(self.contact.id, k)
+            f, lam = x[cols], multipliers[k]
+            h = normal @ f
+            s = np.sqrt(max(f @ f - h * h, 0.0) + CONE_SMOOTHING ** 2)
+            g_h = mu + h / s
+            g_ff = -np.eye(3) / s + np.outer(f, f) / s ** 3
+            g_fh = -f * h / s ** 3
+            g_hh = 1.0 / s + h * h / s ** 3
+            dh_dq = d_normal @ f
+            hessian[cols, cols] += lam * (g_ff + np.outer(g_fh, normal) + np.outer(normal, g_fh)
+                                          + g_hh * np.outer(normal, normal))
+            mixed = lam * (np.outer(g_fh + g_hh * normal, dh_dq) + g_h * d_normal.T)
+            hessian[cols, :nv] += mixed
+            hessian[:nv, cols] += mixed.T
+            hessian[:nv, :nv] += lam * g_hh * np.outer(dh_dq, dh_dq)
+            weight += lam * g_h * f
+        hessian[:nv, :nv] += curv.weighted(normal[None], mask, weight[None], False)
 
 
 class StaticTorques:
@@ -201,27 +293,74 @@ class StaticTorques:
         for contact in self.contacts:
             # A receives -f and B +f at the same points: tau gains (J_A - J_B)^T f, so one signed
             # row selector covers both bodies (dofs moving both cancel, as they should).
-            sign = mask[contact.a.joint_id].astype(float) - mask[contact.b.joint_id]
-            if contact.a.joint_id == 0:
-                sign = -mask[contact.b.joint_id].astype(float)
-            if contact.b.joint_id == 0:
-                sign = mask[contact.a.joint_id].astype(float)
+            sign = self._sign(contact)
             if not sign.any():
                 continue  # environment against environment: no dofs
             points = contact_points(kin, contact)                        # 4 x 3
             forces = x[self.layout.forces(contact.id)].reshape(4, 3)
             # velocity of each contact point per dof: v_i + w_i x p (4 x nv x 3)
-            point_columns = lin[None] + np.cross(ang[None], points[:, None, :])
+            point_columns = lin[None] + cross(ang[None], points[:, None, :])
             values += sign * np.einsum("kij,kj->i", point_columns, forces)
             jac[:, self.layout.forces(contact.id)] += (
                 sign[:, None, None] * point_columns.transpose(1, 0, 2)).reshape(nv, 12)
             # the application points are corners of A and move with it
             point_motion = point_columns.transpose(0, 2, 1) * mask[contact.a.joint_id]   # 4x3xnv
-            turn = np.cross(forces[:, None, :], ang[None])                              # 4xnvx3
+            turn = cross(forces[:, None, :], ang[None])                              # 4xnvx3
             jac[:, :nv] += sign[:, None] * np.einsum("kia,kaj->ij", turn, point_motion)
-            wrench = np.concatenate([forces.sum(0), np.cross(points, forces).sum(0)])
+            wrench = np.concatenate([forces.sum(0), cross(points, forces).sum(0)])
             jac[:, :nv] += sign[:, None] * self._twist_turn(lin, ang, wrench)
         return values, jac
+
+    def add_hessian(self, kin, curv, x, multipliers, hessian):
+        """Contact forces analytically (curvature.wrench_on_twist), gravity by differencing
+        Pinocchio's analytic gravity derivatives along each dof."""
+        nv = self.layout.nv
+        hessian[:nv, :nv] += self._gravity_hessian(kin, multipliers)
+        mask = self.system.support_mask
+        deeper = deeper_dof(self.system)
+        for contact in self.contacts:
+            sign = self._sign(contact)
+            if not sign.any():
+                continue
+            points = contact_points(kin, contact)
+            forces = x[self.layout.forces(contact.id)].reshape(4, 3)
+            k, mixed = wrench_on_twist(curv, deeper, sign * multipliers, points, forces,
+                                       mask[contact.a.joint_id].astype(float))
+            hessian[:nv, :nv] += k
+            for corner in range(4):
+                cols = self.layout.force(contact.id, corner)
+                hessian[:nv, cols] += mixed[corner]
+                hessian[cols, :nv] += mixed[corner].T
+
+    def _gravity_hessian(self, kin, multipliers):
+        model = self.system.model
+        data = self._spare_data()
+        step = 1e-7
+        base = multipliers @ kin.gravity_torque_dq
+        rows = np.empty((model.nv, model.nv))
+        tangent = np.zeros(model.nv)
+        for dof in range(model.nv):
+            tangent[dof] = step
+            moved = pin.integrate(model, kin.q, tangent)
+            tangent[dof] = 0.0
+            rows[dof] = (multipliers @ pin.computeGeneralizedGravityDerivatives(model, data, moved)
+                         - base) / step
+        return rows
+
+    def _spare_data(self):
+        """A pinocchio Data of our own: the differencing must not move the evaluated kinematics."""
+        if getattr(self, "_data", None) is None:
+            self._data = self.system.model.createData()
+        return self._data
+
+    def _sign(self, contact):
+        """+1 on dofs that move only A, -1 on those that move only B (A receives -f, B +f)."""
+        mask = self.system.support_mask
+        if contact.a.joint_id == 0:
+            return -mask[contact.b.joint_id].astype(float)
+        if contact.b.joint_id == 0:
+            return mask[contact.a.joint_id].astype(float)
+        return mask[contact.a.joint_id].astype(float) - mask[contact.b.joint_id]
 
     def _twist_turn(self, lin, ang, wrench):
         """[i, j] = d(S_i . W)/dv_j = (S_j x S_i) . W, where dof j moves dof i's joint."""
@@ -247,6 +386,9 @@ class CollisionMargins:
         self.mask_second = system.support_mask[[geometries[k].joint_id for k in self.second]] \
             if pairs else np.zeros((0, layout.nv), bool)
         self.distances = PairDistances(system)
+        radii = np.array([_core_radius(g.shape) for g in geometries])
+        self.radius_first = radii[self.first] if pairs else np.zeros(0)
+        self.radius_second = radii[self.second] if pairs else np.zeros(0)
 
     def structure(self):
         s = np.zeros((self.size, self.layout.n), bool)
@@ -258,12 +400,45 @@ class CollisionMargins:
         if not self.size:
             return np.zeros(0), jac
         values, p1, p2, normals = self.distances.compute(kin, self.pairs)
+        self.values, self.witnesses = values, (p1, p2, normals)
         # d(distance)/dv = n . (v(p2) - v(p1)); n . v(p) = n . S_lin + (p x n) . S_ang per dof
         lin, ang = kin.columns[:3], kin.columns[3:]
         along = normals @ lin
-        jac[:, :self.layout.nv] = ((along + np.cross(p2, normals) @ ang) * self.mask_second
-                                   - (along + np.cross(p1, normals) @ ang) * self.mask_first)
+        jac[:, :self.layout.nv] = ((along + cross(p2, normals) @ ang) * self.mask_second
+                                   - (along + cross(p1, normals) @ ang) * self.mask_first)
         return values, jac
+
+    def add_hessian(self, kin, curv, x, multipliers, hessian):
+        """The distance as |c2 - c1| - r1 - r2 between core points fixed on their bodies.
+
+        Capsules and spheres are points or segments swept by a radius r: their witness points
+        slide over the surface when a body turns, but the core points c = p -+ r n barely do,
+        so treating those as fixed gives the distance's curvature, and the norm's own curvature
+        |c2 - c1| adds the rest. Boxes (r = 0) get the flat-face value n . (p2 - p1). Only pairs
+        within CURVATURE_DISTANCE of their margin count: the others' multipliers are ~0.
+        """
+        near = self.values < self.lower + CURVATURE_DISTANCE
+        if not near.any():
+            return
+        p1, p2, normals = (w[near] for w in self.witnesses)
+        multipliers = multipliers[near]
+        radius_first, radius_second = self.radius_first[near], self.radius_second[near]
+        core1 = p1 - radius_first[:, None] * normals
+        core2 = p2 + radius_second[:, None] * normals
+        weights = multipliers[:, None] * normals
+        masks1, masks2 = self.mask_first[near].astype(float), self.mask_second[near].astype(float)
+        nv = self.layout.nv
+        hessian[:nv, :nv] += curv.weighted(np.vstack([core2, core1]), np.vstack([masks2, masks1]),
+                                           np.vstack([weights, -weights]), True)
+        rounded = (radius_first + radius_second) > 0.0
+        if rounded.any():
+            spread = (curv.first(core2[rounded], masks2[rounded], True)
+                      - curv.first(core1[rounded], masks1[rounded], True))      # P x nv x 3
+            along = np.einsum("plc,pc->pl", spread, normals[rounded])
+            gap = np.linalg.norm(core2[rounded] - core1[rounded], axis=1)
+            scale = multipliers[rounded] / np.maximum(gap, 1e-6)
+            hessian[:nv, :nv] += (np.einsum("p,plc,pmc->lm", scale, spread, spread)
+                                  - np.einsum("p,pl,pm->lm", scale, along, along))
 
 
 class PairDistances:
@@ -293,6 +468,13 @@ class PairDistances:
             p2[row] = result.getNearestPoint2()
             normals[row] = result.normal
         return values, p1, p2, normals
+
+
+def _core_radius(shape) -> float:
+    """The radius swept around a capsule's segment or a sphere's centre; 0 for other shapes."""
+    if isinstance(shape, (coal.Capsule, coal.Sphere)):
+        return float(shape.radius)
+    return 0.0
 
 
 def geometry_transform(kin, item) -> coal.Transform3s:

@@ -17,7 +17,7 @@ from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
 DEFAULT_REGULARIZATION = 1e-3
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
-                   "collision_margin": None}
+                   "collision_margin": None, "hessian": "limited-memory"}
 ACTIVATION_DISTANCE = 0.3
 MAX_COLLISION_ROUNDS = 4
 
@@ -285,11 +285,14 @@ class PostureGenerator:
                                   cl=nlp.cl, cu=nlp.cu)
         problem.add_option("print_level", int(options.get("print_level", 0)))
         problem.add_option("sb", "yes")
-        problem.add_option("hessian_approximation", "limited-memory")
-        # SR1 updates may be indefinite, which suits the non-convex contact constraints: on the
-        # seed scenarios they converged in a third of the iterations BFGS needed.
-        problem.add_option("limited_memory_update_type", "sr1")
-        problem.add_option("limited_memory_max_history", 10)
+        if options["hessian"] == "limited-memory":
+            problem.add_option("hessian_approximation", "limited-memory")
+            # SR1 updates may be indefinite, which suits the non-convex contact constraints: on
+            # the seed scenarios they converged in a third of the iterations BFGS needed.
+            problem.add_option("limited_memory_update_type", "sr1")
+            problem.add_option("limited_memory_max_history", 10)
+        else:
+            problem.add_option("hessian_approximation", "exact")
         problem.add_option("max_iter", int(max_iterations))
         problem.add_option("max_cpu_time", float(time_limit))
         nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration

@@ -1,13 +1,16 @@
-"""The posture NLP in Ipopt's TNLP shape: sizes, bounds, fixed sparsity, f, grad f, g, Jacobian.
+"""The posture NLP in Ipopt's TNLP shape: sizes, bounds, fixed sparsity, f, grad f, g, Jacobian
+and the Hessian of the Lagrangian.
 
 Kinematics, Jacobians and distances are computed once per x and shared by every callback.
 """
 import time
 
 import numpy as np
+import pinocchio as pin
 
 from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Layout, PatchInside,
                           StaticTorques)
+from .curvature import Curvature
 from .kinematics import Kinematics
 
 FEASIBILITY_TOLERANCE = 1e-5  # largest accepted violation of any constraint (m, rad, N, N m)
@@ -45,6 +48,8 @@ class PostureNLP:
             [np.arange(self.layout.forces(c.id).start, self.layout.forces(c.id).stop) for c in contacts]
         ).astype(int) if contacts else np.zeros(0, int)
         self.force_unit = self._force_unit()
+        self.hessian_rows, self.hessian_cols = np.tril_indices(self.n)
+        self.multi_dof_columns = _multi_dof_columns(system.model)
         self._cached_x = None
         self.objective_scale = 1.0
         self.iterations = 0
@@ -144,6 +149,80 @@ class PostureNLP:
         self._evaluate(x)
         return self.jac_values
 
+    def hessianstructure(self):
+        return self.hessian_rows, self.hessian_cols
+
+    def hessian(self, x, multipliers, objective_factor):
+        self._evaluate(x)
+        full = self.lagrangian_hessian(x, np.asarray(multipliers), float(objective_factor))
+        return full[self.hessian_rows, self.hessian_cols]
+
+    def lagrangian_hessian(self, x, multipliers, objective_factor):
+        """sigma * Hess f + sum_i lambda_i Hess g_i at x (dense n x n), exact but for collisions.
+
+        The blocks and the kinematic objective terms give second derivatives along the joint
+        columns (curvature.py); the chain rule through q = integrate(q_ref, dq) then maps them to
+        the variables. Collision rows hold their witness points' cores fixed (an approximation).
+        """
+        self._evaluate(x)
+        kin, nv = self.kin, self.layout.nv
+        curv = Curvature(kin)
+        tangent = np.zeros((self.n, self.n))   # q rows and columns along the joint columns
+        start = 0
+        torque_weights = None
+        for block in self.blocks:
+            lam = multipliers[start:start + block.size]
+            start += block.size
+            if block is self.torques:
+                torque_weights = lam.copy()
+                continue
+            block.add_hessian(kin, curv, x, lam, tangent)
+        # w_t |tau|^2 curves like the torque rows weighted by 2 w_t tau (plus J^T J, below)
+        act = self.system.actuated_dofs
+        torque_weights[act] += 2.0 * objective_factor * self.w_torque * self.torque[act]
+        self.torques.add_hessian(kin, curv, x, torque_weights, tangent)
+        if self.goal is not None and self.w_object:
+            tangent[:nv, :nv] += objective_factor * self.w_object * self._distance_hessian(kin, curv)
+        hessian = self._to_variables(kin, tangent, x, multipliers, objective_factor)
+        # objective terms that are functions of x itself, or products of first derivatives
+        torque_jac = self.torque_jac[act]
+        hessian += 2.0 * objective_factor * self.w_torque * torque_jac.T @ torque_jac
+        diagonal = np.zeros(self.n)
+        diagonal[:nv] = self.regularized_dofs
+        diagonal[self.force_columns] = 1.0 / self.force_unit ** 2
+        hessian[np.diag_indices(self.n)] += 2.0 * objective_factor * self.w_regularization * diagonal
+        return hessian
+
+    def _distance_hessian(self, kin, curv):
+        """|p - goal|^2 for the object's origin p."""
+        joint_id, target = self.goal
+        position = kin.joint_placements[joint_id].translation
+        mask = self.system.support_mask[joint_id].astype(float)[None]
+        d_position = curv.first(position[None], mask, True)[0]
+        weight = 2.0 * (position - target)
+        return 2.0 * d_position @ d_position.T + curv.weighted(position[None], mask, weight[None], True)
+
+    def _to_variables(self, kin, tangent, x, multipliers, objective_factor):
+        """Chain rule from joint-column derivatives to the variables (dq of the free flyers)."""
+        nv = self.layout.nv
+        dq_dx = kin.dq_dx
+        hessian = tangent.copy()
+        hessian[:nv, :] = dq_dx.T @ tangent[:nv, :]
+        hessian[:, :nv] = hessian[:, :nv] @ dq_dx
+        if len(self.multi_dof_columns):
+            # + sum_k (dL/dv_k) d2 v_k / dx_a dx_b: how dIntegrate itself changes with dq
+            gradient_x = objective_factor * self.grad + np.bincount(
+                self.cols, weights=self.jac_values * multipliers[self.rows], minlength=self.n)
+            gradient_v = np.linalg.solve(dq_dx.T, gradient_x[:nv])
+            model, step = self.system.model, 1e-7
+            dq = x[:nv].copy()
+            for col in self.multi_dof_columns:
+                dq[col] += step
+                moved = pin.dIntegrate(model, self.q_ref, dq, pin.ArgumentPosition.ARG1)
+                dq[col] -= step
+                hessian[:nv, col] += (moved - dq_dx).T @ gradient_v / step
+        return 0.5 * (hessian + hessian.T)
+
     def intermediate(self, alg_mod, iter_count, *args):
         self.iterations = iter_count
         return time.perf_counter() < self.deadline
@@ -193,3 +272,13 @@ class PostureNLP:
         g_violation = np.maximum(self.cl - self.g, 0.0) + np.maximum(self.g - self.cu, 0.0)
         x_violation = np.maximum(self.lb - x, 0.0) + np.maximum(x - self.ub, 0.0)
         return float(max(g_violation.max(initial=0.0), x_violation.max(initial=0.0)))
+
+
+def _multi_dof_columns(model):
+    """The dofs whose joint is not a plain 1-dof joint: there dq_dx depends on dq."""
+    columns = []
+    for joint_id in range(1, model.njoints):
+        joint = model.joints[joint_id]
+        if joint.nv > 1 or joint.nq != joint.nv:
+            columns.extend(range(joint.idx_v, joint.idx_v + joint.nv))
+    return np.array(columns, int)
