@@ -18,7 +18,10 @@ from .system import FLOATING_KINDS, clip_to_limits, set_joints
 DEFAULT_REGULARIZATION = 1e-3
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None, "hessian": "limited-memory"}
-ACTIVATION_DISTANCE = 0.3
+ACTIVATION_DISTANCE = 0.15
+# The feasibility phase gives up when its constraint violation has not halved within this many
+# iterations: the violation of an unreachable contact plateaus from the first tens of iterations.
+STALL_WINDOW = 20
 MAX_COLLISION_ROUNDS = 4
 
 IPOPT_SOLVED = (0, 1)
@@ -102,7 +105,7 @@ class PostureGenerator:
         for start in self._starts(q_ref, restarts):
             attempt = self._solve_phase(problem, *self._starting_point(
                 start, problem.contacts, problem.fixed, problem.candidates, problem.margin),
-                weights)
+                weights, first_feasible=True)
             if phase is not None:
                 attempt.iterations += phase.iterations
             phase = attempt
@@ -125,14 +128,18 @@ class PostureGenerator:
         kin = Kinematics(self.system, q, np.zeros(self.system.model.nv))
         return q, self._initial_point(kin, contacts, fixed), self._near_pairs(kin, candidates, margin)
 
-    def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False):
+    def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False, first_feasible=False):
         """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
         system = self.system
         outcome = _Phase()
         for _ in range(MAX_COLLISION_ROUNDS):
             nlp = PostureNLP(system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
                              active, problem.margin)
-            nlp.keep_best = keep_best
+            nlp.keep_best = keep_best or first_feasible
+            nlp.stop_when_feasible = first_feasible
+            # the plateau rule is tuned on quasi-Newton runs; exact Newton plateaus on its way too
+            plateau_rule = first_feasible and problem.options["hessian"] == "limited-memory"
+            nlp.stall_window = STALL_WINDOW if plateau_rule else None
             remaining = problem.deadline - time.perf_counter()
             if remaining <= 0:
                 outcome.status = "time_limit"
@@ -142,7 +149,7 @@ class PostureGenerator:
             x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining)
             outcome.iterations += nlp.iterations
             outcome.info = info
-            if keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
+            if nlp.keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
                 x = nlp.best_x  # the best feasible iterate of a run that did not converge
                 outcome.converged = False
             else:
@@ -151,6 +158,8 @@ class PostureGenerator:
             violation = nlp.max_violation(x)  # evaluates at x before distances are looked at
             feasible = violation <= FEASIBILITY_TOLERANCE
             outcome.status = "solved" if feasible else _status_of(info["status"])
+            if nlp.stalled and not feasible:
+                outcome.status = "iteration_limit"   # no progress towards feasibility
             if outcome.status == "solved" and not feasible:
                 outcome.status = "infeasible"
             if not feasible:

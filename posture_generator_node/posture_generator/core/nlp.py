@@ -29,6 +29,8 @@ class PostureNLP:
         # along such flat valleys. The pull makes the optimum unique and keeps the warm start.
         self.w_regularization = float(weights.get("regularization", 1e-3))
         self.keep_best, self.best_x, self.best_f = False, None, float("inf")
+        self.stop_when_feasible = False   # the feasibility phase: the first valid posture will do
+        self.stall_window, self.stalled, self._violations = None, False, []
         self.blocks = []
         for contact in contacts:
             self.blocks += [ContactPose(system, contact, self.layout),
@@ -223,9 +225,24 @@ class PostureNLP:
                 hessian[:nv, col] += (moved - dq_dx).T @ gradient_v / step
         return 0.5 * (hessian + hessian.T)
 
-    def intermediate(self, alg_mod, iter_count, *args):
+    def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, *args):
         self.iterations = iter_count
+        if self.stop_when_feasible and self.best_x is not None:
+            return False
+        if self.stall_window and self._stalling(inf_pr):
+            self.stalled = True
+            return False
         return time.perf_counter() < self.deadline
+
+    def _stalling(self, violation):
+        """True when the best violation of the last stall_window iterations is not half the best
+        before them."""
+        self._violations.append(violation)
+        window = self.stall_window
+        if len(self._violations) <= 2 * window:
+            return False
+        earlier = min(self._violations[:-window])
+        return min(self._violations[-window:]) > 0.5 * earlier
 
     def _remember_if_best(self, x):
         """Every point Ipopt evaluates that satisfies all constraints is a valid posture."""
