@@ -35,6 +35,7 @@ SIGINT / SIGTERM: rclpy shuts the context down, spin returns, the node exits wit
 """
 from __future__ import annotations
 
+import collections
 import sys
 import time
 
@@ -133,6 +134,11 @@ class PostureGeneratorNode(Node):
         self.core = PostureService(self.model_dirs, self.scenario_dirs, max_bytes, cache_size,
                                    self.limits, max_solve_time)
         self._publisher = self.create_publisher(String, topic, SOLUTIONS_QOS)
+        # Results are published after the response has gone out: the caller waits on the
+        # response, the topic's subscribers do not. A guard condition hands the message to the
+        # executor, which runs it once the service callback (and its send_response) is done.
+        self._unpublished = collections.deque()
+        self._publish_later = self.create_guard_condition(self._publish_pending)
         self._service = self.create_service(SolvePosture, service_name, self._on_request)
         self.get_logger().info(
             f"serving {self._service.service_name}, publishing {self._publisher.topic_name}; "
@@ -155,12 +161,17 @@ class PostureGeneratorNode(Node):
             self.get_logger().debug(f"{message} in {elapsed:.3f} s")
             msg = String()
             msg.data = result_json
-            self._publisher.publish(msg)
+            self._unpublished.append(msg)
+            self._publish_later.trigger()
         elif code == "INTERNAL_ERROR":
             self.get_logger().error(f"{code}: {message}")
         else:
             self.get_logger().warning(f"request refused: {code}: {message}")
         return response
+
+    def _publish_pending(self):
+        while self._unpublished:
+            self._publisher.publish(self._unpublished.popleft())
 
 
 def main(args=None) -> int:

@@ -97,7 +97,9 @@ class PostureGenerator:
                   "optimal": bool(final.status == "solved" and final.converged),
                   "collision_pairs_checked": len(candidates),
                   "collision_pairs_constrained": len(final.active)}
-        return build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+        result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+        result["solver"]["time_s"] = time.perf_counter() - started   # the whole call, result included
+        return result
 
     def _find_feasible(self, problem, q_ref, weights, restarts):
         """Phase 1 from the request's guess, then (multi-start) from the scenario's."""
