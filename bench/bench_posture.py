@@ -5,7 +5,10 @@ guess (warm-started along the plan, as the planner does), and the one-platform p
 random initial guesses within the joint limits. Each solved posture is re-verified independently
 (tests/support/verify_posture.py); a posture counts as a success only if it verifies.
 
-    python bench/bench_posture.py [--random 40] [--seed 1]
+    python bench/bench_posture.py [--random 40] [--seed 1] [--hessian limited-memory exact]
+
+Each problem is solved with both Hessian modes (options.hessian: limited-memory, the default,
+and exact); the top-level figures are the default mode's, `by_hessian` has both.
 
 Writes bench/results/posture_generator.json. The ROS round trip is measured by
 bench/bench_posture_service.py.
@@ -25,6 +28,7 @@ PLANS = {
     "seed_s3_swapped": [["C1"], ["C1", "C4"], ["C4"]],
 }
 RANDOM_SETS = [["C1"], ["C1", "C2"], ["C2"]]
+HESSIANS = ("limited-memory", "exact")   # options.hessian; the first is the generator's default
 
 
 def warm_start(previous, contacts):
@@ -57,34 +61,57 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--random", type=int, default=40, help="random-guess problems per set")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--hessian", nargs="*", default=list(HESSIANS),
+                        help="Hessian modes to measure (the first is the default mode's figures)")
     args = parser.parse_args()
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
+    records = []
+    for hessian in args.hessian:
+        records += plan_problems(library, hessian) + random_problems(library, hessian, args)
+    by_mode = {mode: figures([r for r in records if r["hessian"] == mode]) for mode in args.hessian}
+    write("posture_generator", {"command": "python bench/bench_posture.py",
+                                "figures": by_mode[args.hessian[0]], "by_hessian": by_mode,
+                                "records": records})
+
+
+def plan_problems(library, hessian):
+    """Every posture of the expected plans, warm-started along the plan as the planner does."""
     records = []
     for scenario, plan in PLANS.items():
         generator = PostureGenerator(System(library.load_scenario(scenario), library))
         previous = None
         for contacts in plan:
-            request = {"contacts": contacts, **(warm_start(previous, contacts) if previous else {})}
+            request = {"contacts": contacts, "options": {"hessian": hessian},
+                       **(warm_start(previous, contacts) if previous else {})}
             result, elapsed, verified = run_one(generator, request)
-            records.append({"scenario": scenario, "contacts": contacts, "start": "plan",
-                            "status": result["status"], "verified": verified, "time_s": elapsed,
-                            "iterations": result["solver"]["iterations"]})
+            records.append(record(scenario, contacts, "plan", hessian, result, elapsed, verified))
             previous = result if result["status"] == "solved" else previous
-            print(f"{scenario:24s} {str(contacts):18s} plan    {result['status']:10s} {elapsed*1000:7.1f} ms")
-    rng = np.random.default_rng(args.seed)
+            print(f"{hessian:14s} {scenario:24s} {str(contacts):18s} plan    "
+                  f"{result['status']:10s} {elapsed*1000:7.1f} ms")
+    return records
+
+
+def random_problems(library, hessian, args):
+    """The one-platform contact sets from random initial guesses within the joint limits."""
+    records = []
+    rng = np.random.default_rng(args.seed)   # the same guesses for every mode
     scenario = "seed_s1_one_platform"
     system = System(library.load_scenario(scenario), library)
     generator = PostureGenerator(system)
     for contacts in RANDOM_SETS:
         for _ in range(args.random):
-            request = {"contacts": contacts, "initial_guess": random_guess(system, rng)}
+            request = {"contacts": contacts, "initial_guess": random_guess(system, rng),
+                       "options": {"hessian": hessian}}
             result, elapsed, verified = run_one(generator, request)
-            records.append({"scenario": scenario, "contacts": contacts, "start": "random",
-                            "status": result["status"], "verified": verified, "time_s": elapsed,
-                            "iterations": result["solver"]["iterations"]})
-        print(f"{scenario:24s} {str(contacts):18s} random x{args.random} done")
-    write("posture_generator", {"command": "python bench/bench_posture.py", "figures": figures(records),
-                                "records": records})
+            records.append(record(scenario, contacts, "random", hessian, result, elapsed, verified))
+        print(f"{hessian:14s} {scenario:24s} {str(contacts):18s} random x{args.random} done")
+    return records
+
+
+def record(scenario, contacts, start, hessian, result, elapsed, verified):
+    return {"scenario": scenario, "contacts": contacts, "start": start, "hessian": hessian,
+            "status": result["status"], "verified": verified, "time_s": elapsed,
+            "iterations": result["solver"]["iterations"], "objective": result["objective"]["total"]}
 
 
 def figures(records):
@@ -93,6 +120,7 @@ def figures(records):
         return {"problems": len(chosen),
                 "success_rate": sum(r["verified"] for r in chosen) / max(len(chosen), 1),
                 "time_s": summary([r["time_s"] for r in chosen]),
+                "objective": summary([r["objective"] for r in chosen if r["verified"]]),
                 "iterations": summary([r["iterations"] for r in chosen])}
     return {
         "all": group(lambda r: True),
