@@ -254,6 +254,21 @@ def _s1_with_heavy_stick(mass: float) -> dict:
     return scenario
 
 
+def test_unreachable_contact_gives_up_at_the_plateau():
+    """seed_s2's {C1, C4}: the far platform's arm cannot reach the stick in the near one's hand.
+    The feasibility phase stops once its violation stops halving (options.stall_iterations,
+    default 20) instead of running its whole budget; 0 turns that off."""
+    scenario = "seed_s2_two_platforms"
+    request = child_request(scenario, ["C1", "C4"])
+    plateau = generator(scenario).solve(request)
+    assert plateau["status"] == "infeasible"
+    assert plateau["solver"]["iterations"] < 80
+    budget = generator(scenario).solve(
+        {**request, "options": {"stall_iterations": 0, "max_iterations": 80}})
+    assert budget["status"] == "infeasible"
+    assert budget["solver"]["iterations"] == 80
+
+
 def test_stick_too_heavy_is_not_solved():
     system = _system(_library(), _s1_with_heavy_stick(2000.0))
     assert system.entities["stick"].mass == pytest.approx(2000.0)

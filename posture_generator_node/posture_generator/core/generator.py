@@ -17,11 +17,13 @@ from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
 DEFAULT_REGULARIZATION = 1e-3
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
-                   "collision_margin": None, "hessian": "limited-memory"}
+                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": None}
 ACTIVATION_DISTANCE = 0.15
 # The feasibility phase gives up when its constraint violation has not halved within this many
-# iterations: the violation of an unreachable contact plateaus from the first tens of iterations.
-STALL_WINDOW = 20
+# iterations (options.stall_iterations): the violation of an unreachable contact plateaus from
+# the first tens of iterations. Tuned on quasi-Newton runs; exact Newton plateaus on its way to
+# feasible points too, so there the default is to use the whole budget.
+DEFAULT_STALL_ITERATIONS = {"limited-memory": 20, "exact": 0}
 MAX_COLLISION_ROUNDS = 4
 
 IPOPT_SOLVED = (0, 1)
@@ -38,6 +40,9 @@ class _Problem:
         self.contacts, self.fixed, self.goal = contacts, fixed, goal
         self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
         self.max_iterations = int(options["max_iterations"])
+        stall = options["stall_iterations"]
+        self.stall_iterations = int(DEFAULT_STALL_ITERATIONS[options["hessian"]] if stall is None
+                                    else stall)
 
 
 class _Phase:
@@ -139,9 +144,7 @@ class PostureGenerator:
                              active, problem.margin)
             nlp.keep_best = keep_best or first_feasible
             nlp.stop_when_feasible = first_feasible
-            # the plateau rule is tuned on quasi-Newton runs; exact Newton plateaus on its way too
-            plateau_rule = first_feasible and problem.options["hessian"] == "limited-memory"
-            nlp.stall_window = STALL_WINDOW if plateau_rule else None
+            nlp.stall_window = problem.stall_iterations if first_feasible else None
             remaining = problem.deadline - time.perf_counter()
             if remaining <= 0:
                 outcome.status = "time_limit"
