@@ -139,7 +139,8 @@ class PostureGenerator:
         """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
         system = self.system
         outcome = _Phase()
-        for _ in range(MAX_COLLISION_ROUNDS):
+        start, restarted = (q_ref, x), False
+        for round_index in range(MAX_COLLISION_ROUNDS):
             nlp = PostureNLP(system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
                              active, problem.margin)
             nlp.keep_best = keep_best or first_feasible
@@ -167,6 +168,12 @@ class PostureGenerator:
                 outcome.status = "iteration_limit"   # no progress towards feasibility
             if outcome.status == "solved" and not feasible:
                 outcome.status = "infeasible"
+            if not feasible and keep_best and round_index > 0 and not restarted:
+                # The objective phase began at a valid posture: when a round with the pairs
+                # that came close fails from that round's (colliding) point, go back to the
+                # phase's start, which satisfies them all, and optimise with them from there.
+                (q_ref, x), restarted = start, True
+                continue
             if not feasible:
                 break
             violated = self._violated_pairs(nlp, problem.candidates, active, problem.margin)
