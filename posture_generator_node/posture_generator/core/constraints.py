@@ -451,23 +451,34 @@ class PairDistances:
         self.result = coal.DistanceResult()
 
     def compute(self, kin, pairs):
-        geometries = self.system.geometries
-        transforms = {}
+        """Signed distances, witness points and normals (from the first to the second)."""
         count = len(pairs)
         values, p1, p2, normals = np.empty(count), np.empty((count, 3)), np.empty((count, 3)), \
             np.empty((count, 3))
         result = self.result
-        for row, (i, k) in enumerate(pairs):
-            for g in (i, k):
-                if g not in transforms:
-                    transforms[g] = geometry_transform(kin, geometries[g])
-            result.clear()
-            values[row] = coal.distance(geometries[i].shape, transforms[i], geometries[k].shape,
-                                        transforms[k], self.request, result)
+        for row, distance in enumerate(self._distances(kin, pairs)):
+            values[row] = distance
             p1[row] = result.getNearestPoint1()
             p2[row] = result.getNearestPoint2()
             normals[row] = result.normal
         return values, p1, p2, normals
+
+    def distances(self, kin, pairs) -> np.ndarray:
+        """The signed distances alone."""
+        return np.fromiter(self._distances(kin, pairs), float, len(pairs))
+
+    def _distances(self, kin, pairs):
+        """Each pair's distance in turn, self.result holding its witnesses meanwhile."""
+        geometries = self.system.geometries
+        transforms = {}
+        result = self.result
+        for i, k in pairs:
+            for g in (i, k):
+                if g not in transforms:
+                    transforms[g] = geometry_transform(kin, geometries[g])
+            result.clear()
+            yield coal.distance(geometries[i].shape, transforms[i], geometries[k].shape,
+                                transforms[k], self.request, result)
 
 
 def _core_radius(shape) -> float:
@@ -480,14 +491,3 @@ def _core_radius(shape) -> float:
 def geometry_transform(kin, item) -> coal.Transform3s:
     placement = kin.joint_placements[item.joint_id] * item.placement
     return coal.Transform3s(placement.rotation, placement.translation)
-
-
-def pair_distance(system, kin, i, k, request, result):
-    """Signed distance, witness points and normal (from the first to the second) of a pair."""
-    g1, g2 = system.geometries[i], system.geometries[k]
-    result.clear()
-    distance = coal.distance(g1.shape, geometry_transform(kin, g1),
-                             g2.shape, geometry_transform(kin, g2), request, result)
-    p1, p2 = np.array(result.getNearestPoint1()), np.array(result.getNearestPoint2())
-    normal = np.array(result.normal)
-    return float(distance), p1, p2, normal

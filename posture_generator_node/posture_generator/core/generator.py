@@ -1,13 +1,12 @@
 """PostureGenerator: one request in, one verified posture result out."""
 import time
 
-import coal
 import cyipopt
 import numpy as np
 import pinocchio as pin
 
 from . import errors
-from .constraints import Layout, pair_distance
+from .constraints import Layout, PairDistances
 from .errors import RequestError
 from .kinematics import Kinematics
 from .nlp import FEASIBILITY_TOLERANCE, PostureNLP
@@ -60,9 +59,7 @@ class PostureGenerator:
 
     def __init__(self, system):
         self.system = system
-        self._request = coal.DistanceRequest()
-        self._request.enable_signed_distance = True
-        self._result = coal.DistanceResult()
+        self._pair_distances = PairDistances(system)
 
     def solve(self, request: dict) -> dict:
         system = self.system
@@ -289,17 +286,14 @@ class PostureGenerator:
         return q
 
     def _near_pairs(self, kin, candidates, margin):
-        near = []
-        for pair in candidates:
-            distance = pair_distance(self.system, kin, *pair, self._request, self._result)[0]
-            if distance < margin + ACTIVATION_DISTANCE:
-                near.append(pair)
-        return near
+        distances = self._pair_distances.distances(kin, candidates)
+        return [p for p, d in zip(candidates, distances) if d < margin + ACTIVATION_DISTANCE]
 
     def _violated_pairs(self, nlp, candidates, active, margin):
         active = set(active)
-        return [p for p in candidates if p not in active and pair_distance(
-            self.system, nlp.kin, *p, self._request, self._result)[0] < margin - 1e-7]
+        unconstrained = [p for p in candidates if p not in active]
+        distances = self._pair_distances.distances(nlp.kin, unconstrained)
+        return [p for p, d in zip(unconstrained, distances) if d < margin - 1e-7]
 
     def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit):
         problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,

@@ -1,8 +1,7 @@
 """The posture result JSON: every number a third party needs to verify the posture."""
-import coal
 import numpy as np
 
-from .constraints import contact_points, pair_distance
+from .constraints import PairDistances, contact_points
 from .spatial import se3_to_pose
 
 
@@ -64,13 +63,9 @@ def _contact(kin, nlp, x, contact):
 
 
 def _collision(system, kin, pairs, margin):
-    request, result = coal.DistanceRequest(), coal.DistanceResult()
-    request.enable_signed_distance = True
-    listed = []
-    for i, k in pairs:
-        distance = pair_distance(system, kin, i, k, request, result)[0]
-        listed.append({"a": _item(system.geometries[i]), "b": _item(system.geometries[k]),
-                       "distance": distance})
+    distances = PairDistances(system).distances(kin, pairs)
+    listed = [{"a": _item(system.geometries[i]), "b": _item(system.geometries[k]),
+               "distance": float(distance)} for (i, k), distance in zip(pairs, distances)]
     return {"margin": float(margin), "pairs": listed}
 
 
