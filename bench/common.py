@@ -31,7 +31,35 @@ def machine() -> dict:
                             capture_output=True, text=True).stdout.strip()
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
             "system": platform.platform(), "commit": commit,
-            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "speed": machine_speed()}
+
+
+def machine_speed() -> dict:
+    """Medians of two fixed workloads, taken when the figures are written: this VM's speed
+    drifts (by up to 1.6x within minutes on the development machine), and the figures with it.
+    `python_loop_s`: 10^6 Python additions; `small_numpy_s`: 20 000 rounds of a 34 x 34 by
+    34 x 64 product and two element-wise operations, the size of a posture NLP's arrays."""
+    import numpy as np
+    left, right = np.ones((34, 34)), np.ones((34, 64))
+
+    def python_loop():
+        total = 0
+        for i in range(1_000_000):
+            total += i
+
+    def small_numpy():
+        for _ in range(20_000):
+            ((left @ right) * 2.0 + 1.0).sum(0)
+
+    def median_time(work):
+        times = []
+        for _ in range(5):
+            started = time.perf_counter()
+            work()
+            times.append(time.perf_counter() - started)
+        return statistics.median(times)
+    return {"python_loop_s": median_time(python_loop), "small_numpy_s": median_time(small_numpy)}
 
 
 def summary(values) -> dict:

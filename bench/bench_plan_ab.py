@@ -1,0 +1,91 @@
+"""Planning time of two checkouts, alternated, as a ratio that the machine's drift cancels out of.
+
+The speed of the development VM drifts by up to 1.6x within minutes (bench/common.py records
+`speed` with every result), so comparing a figure with one measured at another time says little.
+This benchmark plans one scenario with the planner and posture cores of checkout A and of
+checkout B in turns (no ROS: the search calls the posture library directly, each checkout in its
+own process), and reports the ratio of the medians.
+
+    git worktree add /tmp/base <commit>
+    python bench/bench_plan_ab.py /tmp/base . [--scenario seed_s2_two_platforms] [--runs 3]
+
+Writes bench/results/plan_ab.json.
+"""
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from common import CONFIG, summary, write
+
+# Run inside each checkout's own interpreter path: plan once, print the wall time and the plan.
+CHILD = r"""
+import json, sys, time
+tree, scenario, strategy, config = sys.argv[1:5]
+for package in ("posture_generator_node", "contact_planner_node"):
+    sys.path.insert(0, f"{tree}/{package}")
+from posture_generator.core import ModelLibrary, PostureGenerator, System
+from contact_planner.planning_service import PlanningService
+from contact_planner.core.search import plan
+
+library = ModelLibrary([config], [f"{config}/scenarios"])
+generators = {}
+
+class Library:
+    def solve_many(self, requests):
+        results = []
+        for request in requests:
+            name = request["scenario"]
+            if name not in generators:
+                generators[name] = PostureGenerator(System(library.load_scenario(name), library))
+            results.append(generators[name].solve(request))
+        return results
+
+service = PlanningService([config], [f"{config}/scenarios"])
+problem = service.prepare(json.dumps({"scenario": scenario, "strategy": strategy}))
+started = time.perf_counter()
+result = plan(problem, Library())
+print(json.dumps({"wall_s": time.perf_counter() - started, "status": result["status"],
+                  "sequence": [p["contacts"] for p in result["postures"]],
+                  "postures_solved": result["statistics"]["postures_solved"]}))
+"""
+
+
+def plan_once(tree: Path, scenario: str, strategy: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), scenario, strategy, str(CONFIG)],
+                         capture_output=True, text=True, check=True, cwd=tree)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("tree_a", type=Path, help="checkout A (e.g. a worktree of the base)")
+    parser.add_argument("tree_b", type=Path, help="checkout B (e.g. this one)")
+    parser.add_argument("--scenario", default="seed_s2_two_platforms")
+    parser.add_argument("--strategy", default="greedy")
+    parser.add_argument("--runs", type=int, default=3)
+    args = parser.parse_args()
+    trees = {"a": args.tree_a.resolve(), "b": args.tree_b.resolve()}
+    runs = {"a": [], "b": []}
+    for _ in range(args.runs):
+        for key, tree in trees.items():
+            runs[key].append(plan_once(tree, args.scenario, args.strategy))
+            print(f"{key} {tree}: {runs[key][-1]['wall_s']:.2f} s, {runs[key][-1]['status']}")
+    figures = {key: {"tree": str(trees[key]), "commit": _commit(trees[key]),
+                     "wall_s": summary([r["wall_s"] for r in runs[key]]), "runs": runs[key]}
+               for key in trees}
+    ratio = figures["a"]["wall_s"]["median"] / figures["b"]["wall_s"]["median"]
+    write("plan_ab", {"command": " ".join(["python bench/bench_plan_ab.py"] + sys.argv[1:]),
+                      "scenario": args.scenario, "strategy": args.strategy, "figures": figures,
+                      "a_over_b": ratio})
+    print(f"median A / median B = {ratio:.2f}")
+
+
+def _commit(tree: Path) -> str:
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
+                          text=True).stdout.strip()
+
+
+if __name__ == "__main__":
+    main()
