@@ -11,7 +11,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from .curvature import cross, deeper_dof, wrench_on_twist
+from .curvature import cross, deeper_dof, dof_moves, wrench_on_twist
 from .spatial import FLIP_X, rot_z, skew
 
 CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
@@ -266,12 +266,7 @@ class StaticTorques:
         act = system.actuated_dofs
         self.lower[act] = -system.effort[act]
         self.upper[act] = system.effort[act]
-        # ancestor[i, j]: dof j moves the joint that owns dof i
-        joint_of_dof = np.zeros(nv, int)
-        for joint_id in range(1, system.model.njoints):
-            joint = system.model.joints[joint_id]
-            joint_of_dof[joint.idx_v:joint.idx_v + joint.nv] = joint_id
-        self.ancestor = system.support_mask[joint_of_dof]
+        self.ancestor = dof_moves(system)   # [i, j]: dof j moves the joint that owns dof i
 
     def structure(self):
         s = np.zeros((self.size, self.layout.n), bool)

@@ -15,6 +15,7 @@ its free-flyer parametrisation (nlp.py), so that the Hessian it hands Ipopt is e
 """
 import numpy as np
 
+
 def cross(a, b):
     """a x b along the last axis, broadcasting (numpy.cross is slow on small arrays)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
