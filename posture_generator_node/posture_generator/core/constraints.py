@@ -11,7 +11,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from .curvature import cross, deeper_dof, dof_moves, wrench_on_twist
+from .curvature import cross, wrench_on_twist
 from .spatial import FLIP_X, rot_z, skew
 
 CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
@@ -266,7 +266,7 @@ class StaticTorques:
         act = system.actuated_dofs
         self.lower[act] = -system.effort[act]
         self.upper[act] = system.effort[act]
-        self.ancestor = dof_moves(system)   # [i, j]: dof j moves the joint that owns dof i
+        self.ancestor = system.dof_moves
 
     def structure(self):
         s = np.zeros((self.size, self.layout.n), bool)
@@ -312,7 +312,7 @@ class StaticTorques:
         nv = self.layout.nv
         hessian[:nv, :nv] += self._gravity_hessian(kin, multipliers)
         mask = self.system.support_mask
-        deeper = deeper_dof(self.system)
+        deeper = self.system.deeper_dof
         for contact in self.contacts:
             sign = self._sign(contact)
             if not sign.any():

@@ -27,29 +27,13 @@ def cross(a, b):
     return out
 
 
-def dof_moves(system) -> np.ndarray:
-    """moves[i, k]: dof k moves the joint that owns dof i (the dofs of one joint move each other)."""
-    cached = getattr(system, "_dof_moves", None)
-    if cached is None:
-        model = system.model
-        joint_of_dof = np.zeros(model.nv, int)
-        for joint_id in range(1, model.njoints):
-            joint = model.joints[joint_id]
-            joint_of_dof[joint.idx_v:joint.idx_v + joint.nv] = joint_id
-        cached = system.support_mask[joint_of_dof]
-        system._dof_moves = cached
-    return cached
-
-
 class Curvature:
     """The columns and the `moves` relation of one configuration, and the second-order rules."""
 
     def __init__(self, kin):
         self.lin = np.ascontiguousarray(kin.columns[:3].T)   # nv x 3: v_l
         self.ang = np.ascontiguousarray(kin.columns[3:].T)   # nv x 3: w_l
-        self.moves = dof_moves(kin.system).astype(float)
-        self.moves_t = self.moves.T.copy()                   # [m, l] = m moves l
-        self.nv = self.lin.shape[0]
+        self.moves_t = kin.system.dof_moves.T.astype(float)  # [m, l] = m moves l
 
     def velocities(self, items, is_point):
         """u[p, l] = v_l + w_l x p for points, w_l x a for directions (P x nv x 3, unmasked)."""
@@ -94,18 +78,6 @@ class Curvature:
     def suffix(self, weights):
         """R_l = sum_i moves(i, l) weights_i S_i: the weighted columns that dof l moves."""
         return self.moves_t @ (weights[:, None] * self.lin), self.moves_t @ (weights[:, None] * self.ang)
-
-
-def deeper_dof(system) -> np.ndarray:
-    """deeper[l, m]: of two dofs on one chain, the one further from the root (-1: other branches)."""
-    cached = getattr(system, "_deeper_dof", None)
-    if cached is None:
-        moves = dof_moves(system)
-        nv = moves.shape[0]
-        rows, cols = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
-        cached = np.where(moves[cols, rows], cols, np.where(moves[rows, cols], rows, -1))
-        system._deeper_dof = cached
-    return cached
 
 
 def wrench_on_twist(curv, deeper, signed_y, points, forces, mask_a):

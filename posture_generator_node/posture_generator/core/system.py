@@ -111,6 +111,8 @@ class System:
         self.effort = np.asarray(self.model.effortLimit, float)
         self.data = self.model.createData()
         self.support_mask = self._support_masks()
+        self.dof_moves = self.support_mask[self._joint_of_dof()]
+        self.deeper_dof = self._deeper_dofs()
 
     # --- building ------------------------------------------------------------------------------
     def _append_entity(self, name, spec, library, geometry):
@@ -291,7 +293,9 @@ class System:
         return np.array(unactuated, int), np.array(actuated, int)
 
     def _support_masks(self) -> np.ndarray:
-        """support_mask[j, k] is True when dof k moves joint j (k is on j's path to the root)."""
+        """support_mask[j, k] is True when dof k moves joint j (k is on j's path to the root).
+        dof_moves[i, k] is the same per dof: dof k moves the joint that owns dof i (the dofs of
+        one joint move each other)."""
         mask = np.zeros((self.model.njoints, self.model.nv), bool)
         for joint_id in range(1, self.model.njoints):
             for ancestor in self.model.supports[joint_id]:
@@ -300,6 +304,19 @@ class System:
                 joint = self.model.joints[ancestor]
                 mask[joint_id, joint.idx_v:joint.idx_v + joint.nv] = True
         return mask
+
+    def _joint_of_dof(self) -> np.ndarray:
+        joint_of_dof = np.zeros(self.model.nv, int)
+        for joint_id in range(1, self.model.njoints):
+            joint = self.model.joints[joint_id]
+            joint_of_dof[joint.idx_v:joint.idx_v + joint.nv] = joint_id
+        return joint_of_dof
+
+    def _deeper_dofs(self) -> np.ndarray:
+        """[l, m]: of two dofs on one chain, the one further from the root (-1: other branches)."""
+        moves, nv = self.dof_moves, self.model.nv
+        rows, cols = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
+        return np.where(moves[cols, rows], cols, np.where(moves[rows, cols], rows, -1))
 
     # --- queries -------------------------------------------------------------------------------
     def entity_of_frame(self, frame_id: int) -> str:
