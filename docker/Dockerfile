@@ -11,12 +11,11 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_NO_INPUT=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
-# setup.sh step 1: Ipopt, BLAS/LAPACK and pkg-config for cyipopt; Ubuntu's Python needs venv and
-# headers and the build needs CMake and g++, which setup.sh adds where missing; the system colcon
+# setup.sh step 1: Ubuntu's Python needs venv and headers and the build needs CMake and g++,
+# which setup.sh adds where missing (Ipopt comes inside the cyipopt-wheels wheel); the system colcon
 # builds the interfaces for /opt/ros/jazzy below (ros:jazzy normally has it already).
 RUN apt-get update \
  && apt-get install -y -q --no-install-recommends \
-      coinor-libipopt-dev liblapack-dev libblas-dev pkg-config \
       python3-venv python3-dev cmake g++ make python3-colcon-common-extensions \
  && rm -rf /var/lib/apt/lists/*
 

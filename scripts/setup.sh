@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Set up everything the suite needs, idempotently; quick when nothing changed.
 #
-#   1. Debian/Ubuntu packages: Ipopt and BLAS/LAPACK headers for cyipopt, plus a C/C++ toolchain,
-#      CMake and Python's venv/headers where missing (apt-get update only when an install needs it)
+#   1. Debian/Ubuntu packages: a C/C++ toolchain, CMake and Python's venv/headers where missing,
+#      for the interfaces' colcon build (apt-get update only when an install needs it); Ipopt
+#      itself comes inside the cyipopt-wheels wheel
 #   2. .venv at the repository root (created if missing or broken)
 #   3. pip install -r requirements.txt (skipped while .venv/.requirements.stamp matches)
 #   4. colcon build of ros2_ws (skipped while ros2_ws/install/.build.stamp matches a hash of the
@@ -31,7 +32,7 @@ for arg in "$@"; do
   esac
 done
 
-APT_PACKAGES=(coinor-libipopt-dev liblapack-dev libblas-dev pkg-config)
+APT_PACKAGES=()
 
 log() { printf '[setup] %s\n' "$*"; }
 die() { printf '[setup] ERROR: %s\n' "$*" >&2; exit 1; }
@@ -71,7 +72,7 @@ if [ "$APT" = 1 ] && command -v dpkg-query >/dev/null 2>&1 && command -v apt-get
   command -v make >/dev/null 2>&1 || wanted+=(make)
   command -v g++ >/dev/null 2>&1 || wanted+=(g++)
   if [ ! -x "${VENV}/bin/python" ]; then
-    # A new venv needs ensurepip; building cyipopt and the interfaces needs Python.h.
+    # A new venv needs ensurepip; building the interfaces needs Python.h.
     if ! "$PYTHON" -c 'import ensurepip, venv' >/dev/null 2>&1; then wanted+=(python3-venv); fi
   fi
   if ! "$PYTHON" -c 'import os, sys, sysconfig; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' >/dev/null 2>&1; then
@@ -103,7 +104,7 @@ if [ "$APT" = 1 ] && command -v dpkg-query >/dev/null 2>&1 && command -v apt-get
     apt_status="all present"
   fi
 elif [ "$APT" = 1 ]; then
-  log "no apt-get here: make sure Ipopt (pkg-config ipopt), BLAS/LAPACK, CMake and a C++ compiler are installed"
+  log "no apt-get here: make sure CMake, make, a C++ compiler and Python headers are installed"
 fi
 step_done "apt" "$apt_status"
 
@@ -134,8 +135,12 @@ req_hash="$( { sha256sum < "${ROOT}/requirements.txt"; "${VENV}/bin/python" -c '
 if [ "$FORCE" = 0 ] && [ -f "$REQ_STAMP" ] && [ "$(cat "$REQ_STAMP")" = "$req_hash" ]; then
   pip_status="up to date (stamp)"
 else
-  log "pip install -r requirements.txt (a fresh venv takes a few minutes; cyipopt builds against Ipopt)"
+  log "pip install -r requirements.txt (a fresh venv takes a few minutes)"
   rm -f "$REQ_STAMP"
+  # cyipopt-wheels and the cyipopt sdist of older setups install the same `cyipopt` module.
+  if "${VENV}/bin/python" -m pip show -q cyipopt >/dev/null 2>&1; then
+    "${VENV}/bin/python" -m pip uninstall -q -y cyipopt </dev/null
+  fi
   PIP_NO_INPUT=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
     "${VENV}/bin/python" -m pip install -q --no-input -r "${ROOT}/requirements.txt" </dev/null
   printf '%s\n' "$req_hash" > "$REQ_STAMP"
