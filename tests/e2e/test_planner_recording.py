@@ -18,7 +18,10 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from rclpy.serialization import deserialize_message
+
 from contact_planner.recording import iter_messages, load_plan, topics
+from contact_planner.recording.cdr import wire_bytes
 from contact_planning_interfaces.srv import PlanContacts, SolvePosture
 from tests.support.ros_harness import (contact_planner_process, posture_generator_process, qos,
                                        ros_client, ros_log_dir, started)  # noqa: F401
@@ -114,7 +117,14 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
             recorded[connection.topic].append(bytes(data))
     for topic in RECORDED_TOPICS:
         live = collectors[topic].snapshot()
-        assert recorded[topic] == live, f"{topic}: bag and live subscriber differ"
+        assert len(recorded[topic]) == len(live), f"{topic}: bag and live subscriber differ"
+        msg_type = message_class(topics.TYPES[topic])
+        for index, (in_bag, received) in enumerate(zip(recorded[topic], live)):
+            # The sender's alignment gaps carry whatever its reused buffer held before (e.g.
+            # the tail of a longer string); the bag holds them zeroed, otherwise byte for byte.
+            assert in_bag == wire_bytes(received, topics.TYPES[topic]), (
+                f"{topic} message {index}: bag and live subscriber differ")
+            assert deserialize_message(in_bag, msg_type) == deserialize_message(received, msg_type)
     assert len(recorded[topics.EVENTS]) >= 5 and len(recorded[topics.PLAN]) == 1
     assert recorded[topics.MARKERS] and recorded[topics.JOINT_STATES]
     assert load_plan(path)["postures"] == result["postures"]

@@ -3,12 +3,14 @@
 With rmw_fastrtps (Jazzy), ``serialize_message`` returns a buffer of the *estimated* serialized
 size: the real CDR message followed by up to several bytes of uninitialised memory, and
 alignment gaps that are not zeroed. A subscriber in another process (and so ``ros2 bag record``)
-gets the message as the RTPS DATA submessage carries it: the exact message, gaps zeroed, padded
-with zeros to a multiple of 4 bytes. Strict readers refuse the longer form (``rosbags``: "CDR
-message size mismatch": it allows at most 3 bytes of padding), so the recorder passes every
+gets the message as the RTPS DATA submessage carries it: the exact message padded with zeros to a
+multiple of 4 bytes, its alignment gaps holding whatever the sender's reused buffer held there
+(often zeros, sometimes the tail of an earlier, longer string). Strict readers refuse the
+longer form (``rosbags``: "CDR message size mismatch": it allows at most 3 bytes of padding), so the recorder passes every
 message through :func:`wire_bytes`: it walks the CDR encoding (XCDR1, little or big endian, as
 ROS 2 uses) along the type's .msg definition, cuts the buffer at the message's end, zeroes the
-alignment gaps and pads to 4 bytes, as on the wire (checked against a live subscriber in
+alignment gaps (so that a bag's bytes depend on the message alone) and pads to 4 bytes, as on
+the wire (checked against a live subscriber in
 tests/recording/test_recording_replay.py).
 
 No rclpy import.
