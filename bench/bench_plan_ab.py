@@ -9,10 +9,18 @@ own process), and reports the ratio of the medians.
     git worktree add /tmp/base <commit>
     python bench/bench_plan_ab.py /tmp/base . [--scenario seed_s2_two_platforms] [--runs 3]
 
-Writes bench/results/plan_ab.json.
+Two builds of a dependency compare the same way: install the other build into a directory of its
+own and put it first on checkout A's path, e.g. cyipopt against Debian's Ipopt 3.11 (apt:
+coinor-libipopt-dev) against the pinned cyipopt-wheels (Ipopt 3.14):
+
+    pip install --no-deps --target /tmp/cyipopt-debian cyipopt==1.7.0
+    python bench/bench_plan_ab.py . . --site-a /tmp/cyipopt-debian --name ipopt_build_ab
+
+Writes bench/results/plan_ab.json (or <name>.json).
 """
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +36,7 @@ for package in ("posture_generator_node", "contact_planner_node"):
 from posture_generator.core import ModelLibrary, PostureGenerator, System
 from contact_planner.planning_service import PlanningService
 from contact_planner.core.search import plan
+import cyipopt
 
 library = ModelLibrary([config], [f"{config}/scenarios"])
 generators = {}
@@ -48,13 +57,17 @@ started = time.perf_counter()
 result = plan(problem, Library())
 print(json.dumps({"wall_s": time.perf_counter() - started, "status": result["status"],
                   "sequence": [p["contacts"] for p in result["postures"]],
-                  "postures_solved": result["statistics"]["postures_solved"]}))
+                  "postures_solved": result["statistics"]["postures_solved"],
+                  "ipopt": ".".join(map(str, cyipopt.IPOPT_VERSION))}))
 """
 
 
-def plan_once(tree: Path, scenario: str, strategy: str) -> dict:
+def plan_once(tree: Path, scenario: str, strategy: str, site: Path | None = None) -> dict:
+    env = dict(os.environ)
+    if site is not None:   # another build of a dependency, ahead of the venv's
+        env["PYTHONPATH"] = os.pathsep.join([str(site)] + [p for p in [env.get("PYTHONPATH")] if p])
     out = subprocess.run([sys.executable, "-c", CHILD, str(tree), scenario, strategy, str(CONFIG)],
-                         capture_output=True, text=True, check=True, cwd=tree)
+                         capture_output=True, text=True, check=True, cwd=tree, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -65,18 +78,24 @@ def main():
     parser.add_argument("--scenario", default="seed_s2_two_platforms")
     parser.add_argument("--strategy", default="greedy")
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--site-a", type=Path, help="a directory put first on A's Python path")
+    parser.add_argument("--site-b", type=Path, help="a directory put first on B's Python path")
+    parser.add_argument("--name", default="plan_ab", help="result file name (bench/results/)")
     args = parser.parse_args()
     trees = {"a": args.tree_a.resolve(), "b": args.tree_b.resolve()}
+    sites = {"a": args.site_a, "b": args.site_b}
     runs = {"a": [], "b": []}
     for _ in range(args.runs):
         for key, tree in trees.items():
-            runs[key].append(plan_once(tree, args.scenario, args.strategy))
-            print(f"{key} {tree}: {runs[key][-1]['wall_s']:.2f} s, {runs[key][-1]['status']}")
+            runs[key].append(plan_once(tree, args.scenario, args.strategy, sites[key]))
+            print(f"{key} {tree}: {runs[key][-1]['wall_s']:.2f} s, {runs[key][-1]['status']}, "
+                  f"Ipopt {runs[key][-1]['ipopt']}")
     figures = {key: {"tree": str(trees[key]), "commit": _commit(trees[key]),
+                     "site": str(sites[key]) if sites[key] else None,
                      "wall_s": summary([r["wall_s"] for r in runs[key]]), "runs": runs[key]}
                for key in trees}
     ratio = figures["a"]["wall_s"]["median"] / figures["b"]["wall_s"]["median"]
-    write("plan_ab", {"command": " ".join(["python bench/bench_plan_ab.py"] + sys.argv[1:]),
+    write(args.name, {"command": " ".join(["python bench/bench_plan_ab.py"] + sys.argv[1:]),
                       "scenario": args.scenario, "strategy": args.strategy, "figures": figures,
                       "a_over_b": ratio})
     print(f"median A / median B = {ratio:.2f}")
