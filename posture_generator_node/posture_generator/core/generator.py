@@ -10,6 +10,7 @@ from .constraints import Layout, PairDistances
 from .errors import RequestError
 from .kinematics import Kinematics
 from .nlp import FEASIBILITY_TOLERANCE, PostureNLP
+from .reach import ReachBounds
 from .result import build_result
 from .spatial import FLIP_X, pose_to_se3, rot_z
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
@@ -60,6 +61,7 @@ class PostureGenerator:
     def __init__(self, system):
         self.system = system
         self._pair_distances = PairDistances(system)
+        self._reach = ReachBounds(system)
 
     def solve(self, request: dict) -> dict:
         system = self.system
@@ -78,6 +80,9 @@ class PostureGenerator:
         deadline = started + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
+        unreachable = self._reach.unreachable(contacts)
+        if unreachable:
+            return self._unreachable_result(request, problem, q_ref, weights, unreachable, started)
         # Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
         # solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
         # that feasible point and keeps the best feasible iterate it passes through, so a
@@ -101,6 +106,21 @@ class PostureGenerator:
                   "collision_pairs_constrained": len(final.active)}
         result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
         result["solver"]["time_s"] = time.perf_counter() - started   # the whole call, result included
+        return result
+
+    def _unreachable_result(self, request, problem, q_ref, weights, reason, started):
+        """The infeasible verdict of the reach bounds, described at the starting point."""
+        q, x, active = self._starting_point(q_ref, problem.contacts, problem.fixed,
+                                            problem.candidates, problem.margin)
+        nlp = PostureNLP(self.system, problem.contacts, q, problem.fixed, problem.goal, weights,
+                         active, problem.margin)
+        solver = {"iterations": 0, "time_s": 0.0, "max_constraint_violation": nlp.max_violation(x),
+                  "ipopt_status": -199, "ipopt_message": "not run: the contacts are out of reach",
+                  "optimal": False, "collision_pairs_checked": len(problem.candidates),
+                  "collision_pairs_constrained": len(active), "unreachable": reason}
+        result = build_result(self.system, request, nlp, x, "infeasible", solver, problem.goal,
+                              problem.margin)
+        result["solver"]["time_s"] = time.perf_counter() - started
         return result
 
     def _find_feasible(self, problem, q_ref, weights, restarts):

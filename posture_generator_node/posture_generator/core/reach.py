@@ -1,0 +1,125 @@
+"""Reach bounds: contact sets that no configuration can close, found from link lengths alone.
+
+Each contact's two surfaces meet at one point. A point on a link is at most a fixed length from
+every joint above it (the sum of the joint offsets along the way, plus a prismatic joint's
+travel), so a surface carried by a robot mounted in the world stays within that length of the
+robot's first joint, whose origin does not move; two surfaces of one free body (the stick, a
+floating robot) stay within the path length between them through the tree. Chaining these upper
+bounds through the contacts bounds the distance between two fixed points of the world; when the
+points are farther apart than the shortest chain, no posture with those contacts exists, and the
+posture generator says so without running Ipopt (a planner's children of unreachable hand-overs
+then cost nothing). Only a necessary condition: a set that passes may still be infeasible.
+"""
+import itertools
+
+import numpy as np
+
+SLACK = 1e-6   # m: rounding room, so that a set exactly at full stretch is left to the solver
+
+
+class ReachBounds:
+    def __init__(self, system):
+        self.system = system
+        self._chains = {name: self._chain(surface) for name, surface in system.surfaces.items()}
+
+    def bounds(self, surface_name):
+        """({joint id: bound of the distance from the surface's points to the joint's origin},
+        (key, label, world point, bound of the distance to it) for a surface hanging from a
+        fixed point of the world, None for one on a free body)."""
+        return self._chains[surface_name]
+
+    def unreachable(self, contacts) -> str | None:
+        """Why no configuration closes these contacts, or None when the bounds allow it."""
+        names, position, edges = self._graph(contacts)
+        count = len(names)
+        if count < 2:
+            return None
+        span = np.full((count, count), np.inf)
+        np.fill_diagonal(span, 0.0)
+        for (i, k), length in edges.items():
+            span[i, k] = span[k, i] = min(span[i, k], length)
+        for middle in range(count):   # Floyd-Warshall: the tightest chain between any two nodes
+            span = np.minimum(span, span[:, [middle]] + span[[middle], :])
+        anchors = [i for i in range(count) if i in position]
+        for i, k in itertools.combinations(anchors, 2):
+            apart = float(np.linalg.norm(position[i] - position[k]))
+            if apart > span[i, k] + SLACK:
+                return (f"{names[i]} and {names[k]} are {apart:.3f} m apart, but their links and "
+                        f"the contacts {', '.join(c.id for c in contacts)} reach at most "
+                        f"{span[i, k]:.3f} m")
+        return None
+
+    def _graph(self, contacts):
+        """Nodes: the contacts' meeting points and the fixed points they hang from; edges: upper
+        bounds of their distances. Returns names, {node: world position of a fixed point}, edges."""
+        names, position, index, edges = [], {}, {}, {}
+
+        def node(key, label, point=None):
+            if key not in index:
+                index[key] = len(names)
+                names.append(label)
+                if point is not None:
+                    position[index[key]] = point
+            return index[key]
+
+        def link(i, k, length):
+            if i != k and np.isfinite(length):
+                edges[(i, k)] = min(edges.get((i, k), np.inf), length)
+
+        chains = {}
+        for contact in contacts:
+            meet = node(("contact", contact.id), f"contact {contact.id}")
+            for surface in (contact.a, contact.b):
+                chain, anchor = self.bounds(surface.name)
+                chains.setdefault(meet, []).append(chain)
+                if anchor is not None:
+                    key, label, point, length = anchor
+                    link(meet, node(key, label, point), length)
+        # two meeting points on one body, or on bodies of one tree: through their deepest
+        # common joint
+        for (i, first), (k, second) in itertools.combinations(chains.items(), 2):
+            for chain_i, chain_k in itertools.product(first, second):
+                common = chain_i.keys() & chain_k.keys()
+                if common:
+                    link(i, k, min(chain_i[j] + chain_k[j] for j in common))
+        return names, position, edges
+
+    def _chain(self, surface):
+        """The bounds() of one surface, walking up its joints."""
+        model = self.system.model
+        frame = model.frames[surface.frame_id]
+        spread = float(np.hypot(*surface.half_extents))   # from the centre to any point of it
+        joint = surface.joint_id
+        if joint == 0:   # fixed in the world: the surface's centre itself
+            centre = frame.placement.translation.copy()
+            return {}, (("surface", surface.name), f"surface {surface.name}", centre, spread)
+        length = float(np.linalg.norm(frame.placement.translation)) + spread
+        chain = {}
+        while True:
+            chain[joint] = length
+            kind = model.joints[joint].shortname()
+            if kind == "JointModelFreeFlyer":
+                return chain, None
+            if not (_is_revolute(kind) or _is_prismatic(kind)):
+                return chain, None   # a joint this bound does not know: no anchor, no claim
+            # o_joint = o_parent + R_parent (offset + travel along the axis)
+            travel = 0.0
+            if _is_prismatic(kind):
+                idx = model.joints[joint].idx_q
+                travel = float(max(abs(model.lowerPositionLimit[idx]),
+                                   abs(model.upperPositionLimit[idx])))
+            parent = model.parents[joint]
+            if parent == 0:   # the first joint of a mounted robot: its placement is fixed
+                point = model.jointPlacements[joint].translation.copy()
+                return chain, (("joint", joint), f"joint {model.names[joint]}", point,
+                               length + travel)
+            length += float(np.linalg.norm(model.jointPlacements[joint].translation)) + travel
+            joint = parent
+
+
+def _is_revolute(kind: str) -> bool:
+    return kind.startswith("JointModelR")   # RX, RY, RZ, RevoluteUnaligned, RUB*
+
+
+def _is_prismatic(kind: str) -> bool:
+    return kind.startswith("JointModelP")   # PX, PY, PZ, PrismaticUnaligned
