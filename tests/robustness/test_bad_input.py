@@ -452,8 +452,9 @@ def test_solve_time_limit_is_clamped(ros_client, bad_input_nodes, ros_log_dir):
     started([generator], ros_client, [(SolvePosture, f"/{name}/solve_posture")])
     try:
         response = solve(ros_client, f"/{name}/solve_posture",
-                         gen("seed_s2_two_platforms", ["C1", "C4"],
-                             options={"time_limit_s": 30.0, "max_iterations": 100000}))
+                         gen("seed_s2_two_platforms", ["C1", "C4"],   # Ipopt decides it
+                             options={"time_limit_s": 30.0, "max_iterations": 100000,
+                                      "reach_check": False}))
         assert response.success, f"{response.error_code}: {response.message}"
         assert "clamped to max_solve_time_s = 0.05" in response.message
         result = json.loads(response.result_json)

@@ -26,8 +26,10 @@ S2 = "seed_s2_two_platforms"
 S3 = "seed_s3_swapped"
 CANCEL_BOUND_S = 1.0
 SLOW_SOLVE_S = 15.0
-# the infeasible child {C1, C4} then runs to its time limit: no iteration budget, no plateau rule
-SLOW = {"max_iterations": 100000, "stall_iterations": 0, "time_limit_s": SLOW_SOLVE_S}
+# the infeasible child {C1, C4} then runs to its time limit: no iteration budget, no plateau rule,
+# and Ipopt decides it (the reach check would refuse it at once)
+SLOW = {"max_iterations": 100000, "stall_iterations": 0, "time_limit_s": SLOW_SOLVE_S,
+        "reach_check": False}
 PLANNER = "contact_planner_cc"
 PLAN_SERVICE = f"/{PLANNER}/plan_contacts"
 CANCEL_SERVICE = f"/{PLANNER}/cancel"

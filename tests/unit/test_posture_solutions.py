@@ -257,14 +257,16 @@ def _s1_with_heavy_stick(mass: float) -> dict:
 def test_unreachable_contact_gives_up_at_the_plateau():
     """seed_s2's {C1, C4}: the far platform's arm cannot reach the stick in the near one's hand.
     The feasibility phase stops once its violation stops halving (options.stall_iterations,
-    default 20) instead of running its whole budget; 0 turns that off."""
+    default 20) instead of running its whole budget; 0 turns that off. (The reach check, which
+    refuses this set before Ipopt runs, is off here: tests/unit/test_reach.py has it.)"""
     scenario = "seed_s2_two_platforms"
-    request = child_request(scenario, ["C1", "C4"])
+    request = {**child_request(scenario, ["C1", "C4"]), "options": {"reach_check": False}}
     plateau = generator(scenario).solve(request)
     assert plateau["status"] == "infeasible"
-    assert plateau["solver"]["iterations"] < 80
+    assert 0 < plateau["solver"]["iterations"] < 80
     budget = generator(scenario).solve(
-        {**request, "options": {"stall_iterations": 0, "max_iterations": 80}})
+        {**request, "options": {"stall_iterations": 0, "max_iterations": 80,
+                                "reach_check": False}})
     assert budget["status"] == "infeasible"
     assert budget["solver"]["iterations"] == 80
 

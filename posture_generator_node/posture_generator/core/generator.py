@@ -17,7 +17,8 @@ from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
 DEFAULT_REGULARIZATION = 1e-3
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
-                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": None}
+                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": None,
+                   "reach_check": True}
 ACTIVATION_DISTANCE = 0.15
 # The feasibility phase gives up when its constraint violation has not halved within this many
 # iterations (options.stall_iterations): the violation of an unreachable contact plateaus from
@@ -80,7 +81,7 @@ class PostureGenerator:
         deadline = started + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
-        unreachable = self._reach.unreachable(contacts)
+        unreachable = self._reach.unreachable(contacts) if options["reach_check"] else None
         if unreachable:
             return self._unreachable_result(request, problem, q_ref, weights, unreachable, started)
         # Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
