@@ -98,8 +98,9 @@ def fmt_event(event) -> str | None:
             change = f" {event['transition']} ({sign}{event['changed_contact']})"
         status = event["status"]
         metric = (f" metric {event['metric']:.4g}" if event.get("metric") is not None else "")
+        reason = f" out of reach: {event['reason']}" if event.get("reason") else ""
         return (f"{t}   {status:<10} {fmt_posture(event['contacts']):<10}{change}{metric} "
-                f"({event['solve_time_s']:.2f} s)")
+                f"({event['solve_time_s']:.2f} s){reason}")
     if kind == "node_expanded":
         return (f"{t} expand {fmt_posture(event['contacts'])} (depth {event['depth']}, "
                 f"cost so far {event['cumulative_cost']:.4g}, {event['n_children']} children)")

@@ -118,3 +118,29 @@ def test_generator_reports_an_unreachable_set_infeasible_without_ipopt(library):
     assert result["solver"]["iterations"] == 0
     assert "platform1/left_a1" in result["solver"]["unreachable"]
     assert result["contact_ids"] == ["C1", "C4"]
+
+
+def test_planner_event_says_why_a_child_is_out_of_reach(library):
+    """The s2 search's child {C1, C4}: its child_solved event carries the generator's reason."""
+    from contact_planner.core.search import plan
+    from contact_planner.planning_service import PlanningService
+    from tests.support.verify_posture import validate_json
+
+    generator = PostureGenerator(system_of(library, "seed_s2_two_platforms"))
+
+    class Library:
+        def solve_many(self, requests):
+            return [generator.solve(request) for request in requests]
+
+    service = PlanningService([CONFIG], [CONFIG / "scenarios"])
+    problem = service.prepare('{"scenario": "seed_s2_two_platforms", "strategy": "greedy", '
+                              '"budgets": {"max_nodes": 1}}')
+    events = []
+    plan(problem, Library(), events.append)
+    for event in events:
+        validate_json(event, "planner_event")
+    far = [e for e in events if e["kind"] == "child_solved" and e["contacts"] == ["C1", "C4"]]
+    assert len(far) == 1 and far[0]["status"] == "infeasible"
+    assert "platform2/right_a1" in far[0]["reason"]
+    assert all("reason" not in e for e in events
+               if e["kind"] == "child_solved" and e["contacts"] != ["C1", "C4"])

@@ -158,11 +158,12 @@ class SearchRun:
             solve_time = float(result["solver"]["time_s"])
         except (KeyError, TypeError, ValueError):
             pass
+        reason = _unreachable(result)
         self.emit("child_solved", contacts=list(posture_key(adjacent.child)),
                   parent=None if parent is None else parent.contacts,
                   transition=adjacent.transition, changed_contact=adjacent.contact_id,
                   status=status if status is not None else "missing",
-                  metric=value, solve_time_s=solve_time)
+                  metric=value, solve_time_s=solve_time, **({"reason": reason} if reason else {}))
         return Evaluated(adjacent, result if isinstance(result, dict) else {}, status, feasible,
                          value)
 
@@ -241,3 +242,12 @@ class SearchRun:
 
 def _fmt(p) -> str:
     return "{" + ", ".join(posture_key(p)) + "}"
+
+
+def _unreachable(result) -> Optional[str]:
+    """The posture generator's proof that no configuration closes the contacts, if it gave one."""
+    try:
+        reason = result["solver"]["unreachable"]
+    except (KeyError, TypeError):
+        return None
+    return reason if isinstance(reason, str) and reason else None
