@@ -48,9 +48,41 @@ def random_configuration(model, rng):
     return pin.randomConfiguration(model, lower, upper)
 
 
-@pytest.mark.parametrize("scenario", ALL_SCENARIOS)
+LIFT_URDF = """<robot name="lift">
+  <link name="base"><collision><geometry><box size="0.2 0.2 0.2"/></geometry></collision></link>
+  <link name="carriage"><inertial><mass value="2"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
+    ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link>
+  <link name="arm"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
+    ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0.3 0 0"/><geometry><box size="0.6 0.05 0.05"/></geometry></collision>
+  </link>
+  <joint name="lift" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-0.2" upper="0.8" effort="500"
+    velocity="1"/></joint>
+  <joint name="swing" type="revolute"><parent link="carriage"/><child link="arm"/>
+    <origin xyz="0 0 0.05"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100"
+    velocity="1"/></joint>
+</robot>"""
+
+
+def lift_scenario():
+    """seed_s1 with a prismatic lift beside the platform, carrying a pad at the end of its arm."""
+    with open(CONFIG / "scenarios" / "seed_s1_one_platform.yaml", encoding="utf-8") as stream:
+        spec = yaml.safe_load(stream)
+    spec["name"] = "s1_with_lift"
+    spec["entities"]["lift"] = {"kind": "fixed_robot", "model": {"urdf": LIFT_URDF},
+                                "base": {"position": [1.5, 0.0, 0.0],
+                                         "quaternion": [0.0, 0.0, 0.0, 1.0]}}
+    spec["surfaces"]["lift_pad"] = {
+        "entity": "lift", "link": "arm", "half_extents": [0.02, 0.02], "mu": 0.8,
+        "placement": {"position": [0.6, 0.0, 0.025], "quaternion": [0.0, 0.0, 0.0, 1.0]}}
+    return spec
+
+
+@pytest.mark.parametrize("scenario", ALL_SCENARIOS + ("lift",))
 def test_bounds_hold_at_random_configurations(library, scenario):
-    system = system_of(library, scenario)
+    system = system_of(library, lift_scenario() if scenario == "lift" else scenario)
     reach = ReachBounds(system)
     model, data = system.model, system.model.createData()
     rng = np.random.default_rng(11)

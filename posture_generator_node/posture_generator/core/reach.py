@@ -117,9 +117,13 @@ class ReachBounds:
             joint = parent
 
 
+REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+
 def _is_revolute(kind: str) -> bool:
-    return kind.startswith("JointModelR")   # RX, RY, RZ, RevoluteUnaligned, RUB*
+    return kind in REVOLUTE
 
 
 def _is_prismatic(kind: str) -> bool:
-    return kind.startswith("JointModelP")   # PX, PY, PZ, PrismaticUnaligned
+    return kind in PRISMATIC
