@@ -83,21 +83,9 @@ class PostureGenerator:
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
         unreachable = self._reach.unreachable(contacts) if options["reach_check"] else None
         if unreachable:
-            return self._unreachable_result(request, problem, q_ref, weights, unreachable, started)
-        # Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
-        # solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
-        # that feasible point and keeps the best feasible iterate it passes through, so a
-        # quasi-Newton run that does not settle still returns a valid, improved posture.
-        feasibility = {"object_distance": 0.0, "torque": 0.0,
-                       "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
-        phase1 = self._find_feasible(problem, q_ref, feasibility, int(options["restarts"]))
-        final = phase1
-        if phase1.status == "solved":
-            problem.max_iterations = int(options["optimization_iterations"])
-            phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
-                                       phase1.active, weights, keep_best=True)
-            final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
-            final.iterations += phase1.iterations
+            final = self._unreachable(problem, q_ref, weights)
+        else:
+            final = self._solve_phases(problem, q_ref, weights)
         solver = {"iterations": int(final.iterations), "time_s": time.perf_counter() - started,
                   "max_constraint_violation": final.violation,
                   "ipopt_status": int(final.info["status"]),
@@ -105,24 +93,41 @@ class PostureGenerator:
                   "optimal": bool(final.status == "solved" and final.converged),
                   "collision_pairs_checked": len(candidates),
                   "collision_pairs_constrained": len(final.active)}
+        if unreachable:
+            solver["unreachable"] = unreachable
         result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
         result["solver"]["time_s"] = time.perf_counter() - started   # the whole call, result included
         return result
 
-    def _unreachable_result(self, request, problem, q_ref, weights, reason, started):
-        """The infeasible verdict of the reach bounds, described at the starting point."""
+    def _solve_phases(self, problem, q_ref, weights):
+        """Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
+        solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
+        that feasible point and keeps the best feasible iterate it passes through, so a
+        quasi-Newton run that does not settle still returns a valid, improved posture."""
+        options = problem.options
+        feasibility = {"object_distance": 0.0, "torque": 0.0,
+                       "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
+        phase1 = self._find_feasible(problem, q_ref, feasibility, int(options["restarts"]))
+        if phase1.status != "solved":
+            return phase1
+        problem.max_iterations = int(options["optimization_iterations"])
+        phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
+                                   phase1.active, weights, keep_best=True)
+        final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
+        final.iterations += phase1.iterations
+        return final
+
+    def _unreachable(self, problem, q_ref, weights):
+        """The reach bounds' infeasible verdict, described at the starting point (Ipopt not run)."""
         q, x, active = self._starting_point(q_ref, problem.contacts, problem.fixed,
                                             problem.candidates, problem.margin)
-        nlp = PostureNLP(self.system, problem.contacts, q, problem.fixed, problem.goal, weights,
-                         active, problem.margin)
-        solver = {"iterations": 0, "time_s": 0.0, "max_constraint_violation": nlp.max_violation(x),
-                  "ipopt_status": -199, "ipopt_message": "not run: the contacts are out of reach",
-                  "optimal": False, "collision_pairs_checked": len(problem.candidates),
-                  "collision_pairs_constrained": len(active), "unreachable": reason}
-        result = build_result(self.system, request, nlp, x, "infeasible", solver, problem.goal,
-                              problem.margin)
-        result["solver"]["time_s"] = time.perf_counter() - started
-        return result
+        outcome = _Phase()
+        outcome.nlp = PostureNLP(self.system, problem.contacts, q, problem.fixed, problem.goal,
+                                 weights, active, problem.margin)
+        outcome.x, outcome.active, outcome.status = x, active, "infeasible"
+        outcome.info = {"status": -199, "status_msg": b"not run: the contacts are out of reach"}
+        outcome.violation = outcome.nlp.max_violation(x)
+        return outcome
 
     def _find_feasible(self, problem, q_ref, weights, restarts):
         """Phase 1 from the request's guess, then (multi-start) from the scenario's."""
