@@ -14,7 +14,7 @@ import pinocchio as pin
 from .curvature import cross, wrench_on_twist
 from .spatial import FLIP_X, rot_z, skew
 
-CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+CORNER_ROWS = np.repeat(np.arange(4), 3)  # the row of each of a contact's 12 force variables
 CONE_SMOOTHING = 1e-3  # N: keeps the cone's gradient defined at zero force
 INF = 2e19
 CURVATURE_DISTANCE = 0.05  # m: collision pairs this close to their margin enter the Hessian
@@ -45,15 +45,9 @@ class Layout:
         return slice(start, start + 12)
 
 
-def corners_local(surface) -> np.ndarray:
-    """Corners of a surface's rectangle in its own frame (4 x 3)."""
-    hx, hy = surface.half_extents
-    return np.column_stack([CORNER_SIGNS[:, 0] * hx, CORNER_SIGNS[:, 1] * hy, np.zeros(4)])
-
-
 def contact_points(kin, contact) -> np.ndarray:
     placement = kin.frame(contact.a.frame_id)
-    return corners_local(contact.a) @ placement.rotation.T + placement.translation
+    return contact.a.corners @ placement.rotation.T + placement.translation
 
 
 class ContactPose:
@@ -161,7 +155,7 @@ class PatchInside:
         hb = contact.b.half_extents
         self.upper = np.tile(hb, 4)
         self.lower = -self.upper
-        self.corners = corners_local(contact.a)[:, :2]
+        self.corners = contact.a.corners[:, :2]
 
     def structure(self):
         s = np.zeros((8, self.layout.n), bool)
@@ -214,17 +208,17 @@ class FrictionCones:
         mu, a = self.contact.mu, self.adhesion_per_point
         normal = kin.frame(self.contact.a.frame_id).rotation[:, 2]
         dnormal = -skew(normal) @ kin.angular_jacobian(self.contact.a.joint_id)
-        values = np.empty(4)
+        force_cols = self.layout.forces(self.contact.id)
+        forces = x[force_cols].reshape(4, 3)
+        fn = forces @ normal
+        tangential = forces - fn[:, None] * normal
+        s = np.sqrt(np.einsum("kc,kc->k", tangential, tangential) + CONE_SMOOTHING ** 2)
+        values = mu * (fn + a) - s + CONE_SMOOTHING
         jac = np.zeros((4, self.layout.n))
-        for k in range(4):
-            cols = self.layout.force(self.contact.id, k)
-            f = x[cols]
-            fn = normal @ f
-            tangential = f - fn * normal
-            s = np.sqrt(tangential @ tangential + CONE_SMOOTHING ** 2)
-            values[k] = mu * (fn + a) - s + CONE_SMOOTHING
-            jac[k, cols] = mu * normal - tangential / s
-            jac[k, :self.layout.nv] = (mu * f + fn * f / s) @ dnormal
+        # corner k's row depends on its own three force columns
+        jac[CORNER_ROWS, np.arange(force_cols.start, force_cols.stop)] = \
+            (mu * normal - tangential / s[:, None]).ravel()
+        jac[:, :self.layout.nv] = ((mu + fn / s)[:, None] * forces) @ dnormal
         return values, jac
 
     def add_hessian(self, kin, curv, x, multipliers, hessian):
@@ -267,6 +261,13 @@ class StaticTorques:
         self.lower[act] = -system.effort[act]
         self.upper[act] = system.effort[act]
         self.ancestor = system.dof_moves
+        # per contact, as columns: the signed row selector (None when no dof moves either
+        # surface), and the dofs that move A's corners
+        self.signs, self.moves_a = {}, {}
+        for contact in contacts:
+            sign = self._sign(contact)
+            self.signs[contact.id] = sign[:, None] if sign.any() else None
+            self.moves_a[contact.id] = system.support_mask[contact.a.joint_id][:, None]
 
     def structure(self):
         s = np.zeros((self.size, self.layout.n), bool)
@@ -284,26 +285,32 @@ class StaticTorques:
         jac = np.zeros((self.size, self.layout.n))
         jac[:, :nv] = kin.gravity_torque_dq
         lin, ang = kin.columns[:3].T, kin.columns[3:].T     # nv x 3: world twist of each dof
-        mask = self.system.support_mask
         for contact in self.contacts:
             # A receives -f and B +f at the same points: tau gains (J_A - J_B)^T f, so one signed
             # row selector covers both bodies (dofs moving both cancel, as they should).
-            sign = self._sign(contact)
-            if not sign.any():
+            sign = self.signs[contact.id]
+            if sign is None:
                 continue  # environment against environment: no dofs
             points = contact_points(kin, contact)                        # 4 x 3
             forces = x[self.layout.forces(contact.id)].reshape(4, 3)
-            # velocity of each contact point per dof: v_i + w_i x p (4 x nv x 3)
-            point_columns = lin[None] + cross(ang[None], points[:, None, :])
-            values += sign * np.einsum("kij,kj->i", point_columns, forces)
-            jac[:, self.layout.forces(contact.id)] += (
-                sign[:, None, None] * point_columns.transpose(1, 0, 2)).reshape(nv, 12)
-            # the application points are corners of A and move with it
-            point_motion = point_columns.transpose(0, 2, 1) * mask[contact.a.joint_id]   # 4x3xnv
-            turn = cross(forces[:, None, :], ang[None])                              # 4xnvx3
-            jac[:, :nv] += sign[:, None] * np.einsum("kia,kaj->ij", turn, point_motion)
-            wrench = np.concatenate([forces.sum(0), cross(points, forces).sum(0)])
-            jac[:, :nv] += sign[:, None] * self._twist_turn(lin, ang, wrench)
+            # Dof i's column (v_i, w_i) sees the forces as one wrench (F, M) about the world
+            # origin; M = sum_k p_k x f_k is the antisymmetric part of spread = sum_k p_k f_k^T.
+            spread = points.T @ forces
+            force = forces.sum(0)
+            moment = np.array([spread[1, 2] - spread[2, 1], spread[2, 0] - spread[0, 2],
+                               spread[0, 1] - spread[1, 0]])
+            values += sign[:, 0] * (lin @ force + ang @ moment)
+            # d/df_k: the velocity v_i + w_i x p_k of the point the force acts at
+            point_columns = ang @ _skews(points)                         # nv x 12
+            point_columns.reshape(nv, 4, 3)[:] += lin[:, None, :]
+            jac[:, self.layout.forces(contact.id)] += sign * point_columns
+            # The points are corners of A and move with it: dof j moves p_k by v_j + w_j x p_k,
+            # which turns M by v_j x F + sum_k (w_j x p_k) x f_k = v_j x F + (spread - tr I) w_j.
+            lin_force = lin @ skew(force)                                # row j: v_j x F
+            trace = spread[0, 0] + spread[1, 1] + spread[2, 2]
+            moment_motion = (lin_force + ang @ spread.T - trace * ang) * self.moves_a[contact.id]
+            jac[:, :nv] += sign * (ang @ moment_motion.T
+                                   + self._twist_turn(lin, ang, force, lin_force, moment))
         return values, jac
 
     def add_hessian(self, kin, curv, x, multipliers, hessian):
@@ -357,11 +364,12 @@ class StaticTorques:
             return mask[contact.a.joint_id].astype(float)
         return mask[contact.a.joint_id].astype(float) - mask[contact.b.joint_id]
 
-    def _twist_turn(self, lin, ang, wrench):
-        """[i, j] = d(S_i . W)/dv_j = (S_j x S_i) . W, where dof j moves dof i's joint."""
-        force, torque = wrench[:3], wrench[3:]
+    def _twist_turn(self, lin, ang, force, lin_force, torque):
+        """[i, j] = d(S_i . W)/dv_j = (S_j x S_i) . W, where dof j moves dof i's joint.
+
+        lin_force holds the rows v_j x F, which the caller has at hand."""
         x_lin = -ang @ skew(force)                           # -(w_j x f), row j
-        x_ang = -lin @ skew(force) - ang @ skew(torque)      # -(v_j x f) - (w_j x n), row j
+        x_ang = -lin_force - ang @ skew(torque)              # -(v_j x f) - (w_j x n), row j
         return (lin @ x_lin.T + ang @ x_ang.T) * self.ancestor
 
 
@@ -476,6 +484,17 @@ class PairDistances:
                                 transforms[k], self.request, result)
 
 
+def _skews(points) -> np.ndarray:
+    """[skew(p_0) ... skew(p_3)] side by side (3 x 12): row vector w times it is the four
+    w x p_k side by side, since (w x p)^T = w^T skew(p)."""
+    out = np.zeros((3, 3 * len(points)))
+    px, py, pz = points[:, 0], points[:, 1], points[:, 2]
+    out[1, 0::3], out[2, 0::3] = pz, -py
+    out[0, 1::3], out[2, 1::3] = -pz, px
+    out[0, 2::3], out[1, 2::3] = py, -px
+    return out
+
+
 def _core_radius(shape) -> float:
     """The radius swept around a capsule's segment or a sphere's centre; 0 for other shapes."""
     if isinstance(shape, (coal.Capsule, coal.Sphere)):
@@ -483,6 +502,7 @@ def _core_radius(shape) -> float:
     return 0.0
 
 
-def geometry_transform(kin, item) -> coal.Transform3s:
-    placement = kin.joint_placements[item.joint_id] * item.placement
-    return coal.Transform3s(placement.rotation, placement.translation)
+def geometry_transform(kin, item) -> pin.SE3:
+    # coal takes pinocchio's SE3 as a transform as it is: 1.4x faster distances than building
+    # a coal.Transform3s from its rotation and translation arrays.
+    return kin.joint_placements[item.joint_id] * item.placement

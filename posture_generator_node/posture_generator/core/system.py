@@ -34,6 +34,7 @@ SURFACE_TOLERANCE = 0.05
 _MESH_LOADER = coal.CachedMeshLoader()  # meshes read once per process (keyed by file and scale)
 _HULLS: dict = {}                       # (mesh path, scale, mtime, size) -> coal.Convex
 _GEOMETRY_LOCK = threading.Lock()
+CORNER_SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
 
 
 @dataclass
@@ -59,6 +60,12 @@ class Surface:
     adhesion: float
     frame_id: int = -1          # operational frame in the combined model
     joint_id: int = 0           # body that carries it
+
+    def __post_init__(self):
+        # the rectangle's corners in the surface's own frame (4 x 3), where contact forces act
+        hx, hy = self.half_extents
+        self.corners = np.column_stack([CORNER_SIGNS[:, 0] * hx, CORNER_SIGNS[:, 1] * hy,
+                                        np.zeros(4)])
 
 
 @dataclass
