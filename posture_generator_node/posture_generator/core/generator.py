@@ -26,10 +26,6 @@ ACTIVATION_DISTANCE = 0.15
 # feasible points too, so there the default is to use the whole budget.
 DEFAULT_STALL_ITERATIONS = {"limited-memory": 20, "exact": 0}
 MAX_COLLISION_ROUNDS = 4
-# At most this many earlier iterates are checked for collisions when the objective phase's
-# solution collides (each check costs one distance pass over the unconstrained pairs).
-MAX_WALK_BACK = 12
-FOLLOW_UP_ITERATIONS = 15
 
 IPOPT_SOLVED = (0, 1)
 IPOPT_INFEASIBLE = (2, 3, 4, -2)
@@ -179,12 +175,7 @@ class PostureGenerator:
                 if outcome.nlp is None:  # out of time before the first run: report the start
                     outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
-            budget = problem.max_iterations
-            if keep_best and round_index > 0:
-                # The objective phase's iterations are one budget over its rounds; a round
-                # after a collision still gets a few, to settle the pairs it now constrains.
-                budget = max(budget - outcome.iterations, FOLLOW_UP_ITERATIONS)
-            x, info = self._run_ipopt(nlp, x, budget, problem.options, remaining)
+            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining)
             outcome.iterations += nlp.iterations
             outcome.info = info
             if nlp.keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
@@ -211,8 +202,6 @@ class PostureGenerator:
             violated = self._violated_pairs(nlp, problem.candidates, active, problem.margin)
             if not violated:
                 break
-            if keep_best:
-                x = self._newest_collision_free(nlp, x, problem, active)
             # Pairs that came close only at this solution: constrain them and solve again from it.
             active = sorted(set(active) | set(violated)
                             | set(self._near_pairs(nlp.kin, problem.candidates, problem.margin)))
@@ -223,23 +212,6 @@ class PostureGenerator:
             outcome.violation = outcome.nlp.max_violation(outcome.x)
         outcome.feasible = outcome.status == "solved"
         return outcome
-
-    def _newest_collision_free(self, nlp, x, problem, active):
-        """The objective phase's newest improving iterate that no unconstrained pair collides
-        at, else x; nlp is left evaluated at the point returned.
-
-        The objective phase moves the object far, and pairs it did not constrain come close on
-        the way. Its earlier iterates are valid postures with a slightly worse objective: the
-        next round starts from one of those, which satisfies every pair, rather than from the
-        colliding solution, from which it may find no valid posture at all (s2 {C2,C3}: 120
-        iterations instead of 60).
-        """
-        for earlier in nlp.improvements[-2::-1][:MAX_WALK_BACK]:
-            nlp.max_violation(earlier)   # evaluates there
-            if not self._violated_pairs(nlp, problem.candidates, active, problem.margin):
-                return earlier
-        nlp.max_violation(x)
-        return x
 
     def _reevaluate(self, problem, phase, weights):
         """Phase 1's posture described with the full objective (when phase 2 found nothing better)."""

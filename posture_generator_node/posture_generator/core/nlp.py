@@ -29,7 +29,6 @@ class PostureNLP:
         # along such flat valleys. The pull makes the optimum unique and keeps the warm start.
         self.w_regularization = float(weights.get("regularization", 1e-3))
         self.keep_best, self.best_x, self.best_f = False, None, float("inf")
-        self.improvements = []   # every best_x in turn: earlier valid postures, worse objective
         self.stop_when_feasible = False   # the feasibility phase: the first valid posture will do
         self.stall_window, self.stalled, self._violations = None, False, []
         self.blocks = []
@@ -249,7 +248,6 @@ class PostureNLP:
         """Every point Ipopt evaluates that satisfies all constraints is a valid posture."""
         if self.f < self.best_f and self._violation_at_cache(x) <= FEASIBILITY_TOLERANCE:
             self.best_x, self.best_f = x.copy(), self.f
-            self.improvements.append(self.best_x)
 
     def _force_unit(self):
         """The force one contact point carries if all points share the carried weight."""
