@@ -8,6 +8,7 @@ with the same time stamps.
 from __future__ import annotations
 
 import json
+import queue
 import threading
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from visualization_msgs.msg import MarkerArray
 from .recording import PlanRecorder, topics
 from .recording.topics import rclpy_qos
 from .visualization import PostureVisualizer
+
+CLOSE_TIMEOUT_S = 30.0   # a session's sender has this long to drain when its plan ends
 
 # publisher name (private to the node) -> (message class, type name, QoS)
 STREAMS = {
@@ -62,7 +65,13 @@ class PlanOutputs:
 
 
 class PlanSession:
-    """Publishes and records the output of one planning request."""
+    """Publishes and records the output of one planning request.
+
+    The search hands its output over and goes on: one thread of the session's own serialises,
+    draws, publishes and records it, in the order given. Drawing and recording a solved posture
+    takes tens of milliseconds, which the next posture solve need not wait for. `close` returns
+    once everything handed over is published and the bag is finished.
+    """
 
     def __init__(self, outputs: PlanOutputs, request_id: str):
         self.outputs = outputs
@@ -70,36 +79,75 @@ class PlanSession:
         if outputs.record:
             self.recorder = PlanRecorder(outputs.recording_dir, request_id or "plan")
         self._solved = 0
+        self._outbox = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send_all, name=f"plan-output-{request_id}",
+                                        daemon=True)
+        self._sender.start()
+        self._closed = False
 
     @property
     def path(self):
         return str(self.recorder.path) if self.recorder is not None else None
 
-    # --- what the plan produces ----------------------------------------------------------------
+    # --- what the plan produces (called by the search; queued for the sender thread) -----------
+    # The JSON text is made here, in the caller's thread: a message says what the dict held
+    # when it was handed over, and a value JSON cannot hold fails the caller as it did.
     def event(self, event: dict):
-        self._send("events", _string(json.dumps(event, allow_nan=False)))
-        if event.get("kind") in ("child_solved", "node_expanded", "finished") and self.recorder:
-            self.recorder.flush()  # one chunk per search step: a crash loses at most one step
+        self._outbox.put((self._event, (event.get("kind"), json.dumps(event, allow_nan=False))))
 
     def results(self, results):
         """Posture results as they arrive from the generators; solved ones are also drawn."""
-        for result in results:
-            self._send("posture_results", _string(json.dumps(result, allow_nan=False)))
+        texts = [json.dumps(result, allow_nan=False) for result in results]
+        self._outbox.put((self._results, list(zip(results, texts))))
+
+    def plan(self, plan: dict):
+        """The final plan, then each of its postures drawn in order (the last one stays)."""
+        self._outbox.put((self._plan, (plan, json.dumps(plan, allow_nan=False))))
+
+    def close(self):
+        """Send what is queued, then finish the bag (once; shutdown may call it again)."""
+        if not self._closed:
+            self._closed = True
+            self._outbox.put(None)
+            self._sender.join(timeout=CLOSE_TIMEOUT_S)
+            if self._sender.is_alive():
+                self.outputs.node.get_logger().error(
+                    f"plan output still sending after {CLOSE_TIMEOUT_S} s; closing the bag")
+        if self.recorder is not None:
+            self.recorder.close()
+        self.outputs.forget(self)
+
+    # --- the sender thread ---------------------------------------------------------------------
+    def _send_all(self):
+        while True:
+            task = self._outbox.get()
+            if task is None:
+                return
+            handler, item = task
+            try:
+                handler(item)
+            except Exception as exc:  # output must never stop the plan, nor this thread
+                self.outputs.node.get_logger().error(f"plan output failed: {exc!r}")
+
+    def _event(self, item):
+        kind, text = item
+        self._send("events", _string(text))
+        if kind in ("child_solved", "node_expanded", "finished") and self.recorder:
+            self.recorder.flush()  # one chunk per search step: a crash loses at most one step
+
+    def _results(self, results):
+        for result, text in results:
+            self._send("posture_results", _string(text))
             if result.get("status") == "solved":
                 self._solved += 1
                 self._draw(result, f"solved {{{','.join(result.get('contact_ids', []))}}}")
 
-    def plan(self, plan: dict):
-        """The final plan, then each of its postures drawn in order (the last one stays)."""
-        self._send("plan", _string(json.dumps(plan, allow_nan=False)))
+    def _plan(self, item):
+        plan, text = item
+        self._send("plan", _string(text))
         for index, posture in enumerate(plan.get("postures", []), start=1):
             self._draw(posture["result"],
                        f"{index}: {{{','.join(posture['contacts'])}}} {posture.get('transition') or 'start'}")
-
-    def close(self):
-        if self.recorder is not None:
-            self.recorder.close()
-        self.outputs.forget(self)
 
     # --- plumbing ------------------------------------------------------------------------------
     def _draw(self, result, caption):
