@@ -58,6 +58,8 @@ result = plan(problem, Library())
 print(json.dumps({"wall_s": time.perf_counter() - started, "status": result["status"],
                   "sequence": [p["contacts"] for p in result["postures"]],
                   "postures_solved": result["statistics"]["postures_solved"],
+                  "cumulative_cost": (result["postures"][-1]["cumulative_cost"]
+                                      if result["postures"] else None),
                   "ipopt": ".".join(map(str, cyipopt.IPOPT_VERSION))}))
 """
 
@@ -88,8 +90,10 @@ def main():
     for _ in range(args.runs):
         for key, tree in trees.items():
             runs[key].append(plan_once(tree, args.scenario, args.strategy, sites[key]))
-            print(f"{key} {tree}: {runs[key][-1]['wall_s']:.2f} s, {runs[key][-1]['status']}, "
-                  f"Ipopt {runs[key][-1]['ipopt']}")
+            last = runs[key][-1]
+            print(f"{key} {tree}: {last['wall_s']:.2f} s, {last['status']}, "
+                  f"{last['postures_solved']} postures, cost {last['cumulative_cost']}, "
+                  f"Ipopt {last['ipopt']}")
     figures = {key: {"tree": str(trees[key]), "commit": _commit(trees[key]),
                      "site": str(sites[key]) if sites[key] else None,
                      "wall_s": summary([r["wall_s"] for r in runs[key]]), "runs": runs[key]}
