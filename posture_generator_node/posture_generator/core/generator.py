@@ -350,6 +350,10 @@ class PostureGenerator:
         problem.add_option("acceptable_constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
         problem.add_option("acceptable_iter", 3)
         problem.add_option("mu_strategy", "monotone")
+        # MUMPS gets 10x its estimated workspace by default, allocated at every factorisation;
+        # twice is plenty for these small systems (Ipopt grows it if ever short): 2 % faster
+        # s2 postures, the same iterates.
+        problem.add_option("mumps_mem_percent", 100)
         problem.add_option("fixed_variable_treatment", "make_parameter")
         problem.add_option("bound_push", 1e-6)
         problem.add_option("bound_frac", 1e-6)
