@@ -10,6 +10,10 @@ random initial guesses within the joint limits. Each solved posture is re-verifi
 Each problem is solved with both Hessian modes (options.hessian: limited-memory, the default,
 and exact); the top-level figures are the default mode's, `by_hessian` has both.
 
+Each solve's time is also split into our NLP callbacks (`callbacks_s`) and the rest of Ipopt's
+runs (`ipopt_s`: Ipopt itself, MUMPS, BLAS); the remainder is the generator's own work around
+them (collision pairs, the result).
+
 Writes bench/results/posture_generator.json. The ROS round trip is measured by
 bench/bench_posture_service.py.
 """
@@ -20,6 +24,7 @@ import numpy as np
 
 from common import CONFIG, summary, write
 from posture_generator.core import ModelLibrary, PostureGenerator, System
+from posture_generator.core.nlp import PostureNLP
 from tests.support.verify_posture import verify_posture
 
 PLANS = {
@@ -38,10 +43,44 @@ def warm_start(previous, contacts):
                                 if c["id"] in contacts}}
 
 
+class TimeSplit:
+    """Where a solve's time goes: our NLP callbacks (Python), and the rest of Ipopt's runs
+    (Ipopt itself, MUMPS, BLAS, cyipopt). Wraps the class methods while the benchmark runs."""
+
+    CALLBACKS = ("objective", "gradient", "constraints", "jacobian", "hessian", "intermediate")
+
+    def __init__(self):
+        self.callbacks_s = self.ipopt_runs_s = 0.0
+        for name in self.CALLBACKS:
+            setattr(PostureNLP, name, self._timed(getattr(PostureNLP, name), "callbacks_s"))
+        PostureGenerator._run_ipopt = self._timed(PostureGenerator._run_ipopt, "ipopt_runs_s")
+
+    def _timed(self, method, total):
+        def timed(*args, **kwargs):
+            started = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                setattr(self, total, getattr(self, total) + time.perf_counter() - started)
+        return timed
+
+    def reset(self):
+        self.callbacks_s = self.ipopt_runs_s = 0.0
+        self.last = {}
+
+
+SPLIT = None   # main() installs a TimeSplit; other importers get the plain classes
+
+
 def run_one(generator, request):
+    if SPLIT is not None:
+        SPLIT.reset()
     started = time.perf_counter()
     result = generator.solve(request)
     elapsed = time.perf_counter() - started
+    if SPLIT is not None:
+        SPLIT.last = {"callbacks_s": SPLIT.callbacks_s,
+                      "ipopt_s": SPLIT.ipopt_runs_s - SPLIT.callbacks_s}
     verified = result["status"] == "solved" and not verify_posture(result, [str(CONFIG)])
     return result, elapsed, verified
 
@@ -64,6 +103,8 @@ def main():
     parser.add_argument("--hessian", nargs="*", default=list(HESSIANS),
                         help="Hessian modes to measure (the first is the default mode's figures)")
     args = parser.parse_args()
+    global SPLIT
+    SPLIT = TimeSplit()
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
     records = []
     for hessian in args.hessian:
@@ -111,6 +152,7 @@ def random_problems(library, hessian, args):
 def record(scenario, contacts, start, hessian, result, elapsed, verified):
     return {"scenario": scenario, "contacts": contacts, "start": start, "hessian": hessian,
             "status": result["status"], "verified": verified, "time_s": elapsed,
+            **(SPLIT.last if SPLIT is not None else {}),   # the split of the solve just run
             "iterations": result["solver"]["iterations"], "objective": result["objective"]["total"]}
 
 
@@ -120,6 +162,9 @@ def figures(records):
         return {"problems": len(chosen),
                 "success_rate": sum(r["verified"] for r in chosen) / max(len(chosen), 1),
                 "time_s": summary([r["time_s"] for r in chosen]),
+                # of which in our NLP callbacks, and in Ipopt's runs outside them
+                "callbacks_s": summary([r.get("callbacks_s", 0.0) for r in chosen]),
+                "ipopt_s": summary([r.get("ipopt_s", 0.0) for r in chosen]),
                 "objective": summary([r["objective"] for r in chosen if r["verified"]]),
                 "iterations": summary([r["iterations"] for r in chosen])}
     return {
