@@ -18,6 +18,7 @@ Writes bench/results/posture_generator.json. The ROS round trip is measured by
 bench/bench_posture_service.py.
 """
 import argparse
+import sys
 import time
 
 import numpy as np
@@ -102,6 +103,7 @@ def main():
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--hessian", nargs="*", default=list(HESSIANS),
                         help="Hessian modes to measure (the first is the default mode's figures)")
+    parser.add_argument("--name", default="posture_generator", help="result file name (bench/results/)")
     args = parser.parse_args()
     global SPLIT
     SPLIT = TimeSplit()
@@ -110,7 +112,7 @@ def main():
     for hessian in args.hessian:
         records += plan_problems(library, hessian) + random_problems(library, hessian, args)
     by_mode = {mode: figures([r for r in records if r["hessian"] == mode]) for mode in args.hessian}
-    write("posture_generator", {"command": "python bench/bench_posture.py",
+    write(args.name, {"command": " ".join(["python bench/bench_posture.py"] + sys.argv[1:]),
                                 "figures": by_mode[args.hessian[0]], "by_hessian": by_mode,
                                 "records": records})
 

@@ -1,0 +1,95 @@
+"""bench_posture's problems solved by two checkouts, alternated: time and objective ratios.
+
+The posture generator of checkout A and of checkout B each solve the 133 problems of
+bench/bench_posture.py (limited-memory Hessian; this checkout's benchmark code, the other
+checkout's packages first on the path), in turns, so that the VM's drift cancels out of the
+ratios. Reports the ratio of the median times (all problems, and one platform with two
+contacts) and compares the objectives problem by problem, since a faster solver that stops at
+worse postures is not faster.
+
+    git worktree add /tmp/base <commit>
+    python bench/bench_posture_ab.py /tmp/base . [--runs 2]
+
+Writes bench/results/posture_ab.json (or <name>.json).
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+from common import RESULTS, summary, write
+
+BENCH = Path(__file__).resolve().parent
+
+
+def solve_all(tree: Path, key: str) -> list:
+    """One bench_posture run with tree's packages; its per-problem records."""
+    env = dict(os.environ)
+    paths = [tree / "posture_generator_node", tree / "contact_planner_node", tree]
+    env["PYTHONPATH"] = os.pathsep.join([str(p) for p in paths] + [env.get("PYTHONPATH", "")])
+    name = f"posture_ab_{key}_run"
+    subprocess.run([sys.executable, str(BENCH / "bench_posture.py"), "--hessian", "limited-memory",
+                    "--name", name], check=True, cwd=tree, env=env, stdout=subprocess.DEVNULL)
+    path = RESULTS / f"{name}.json"
+    records = json.loads(path.read_text())["records"]
+    path.unlink()   # only the comparison is kept
+    return records
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("tree_a", type=Path)
+    parser.add_argument("tree_b", type=Path)
+    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--name", default="posture_ab")
+    args = parser.parse_args()
+    trees = {"a": args.tree_a.resolve(), "b": args.tree_b.resolve()}
+    runs = {"a": [], "b": []}
+    for _ in range(args.runs):
+        for key, tree in trees.items():
+            runs[key].append(solve_all(tree, key))
+            print(f"{key} {tree}: median {_median_time(runs[key][-1]) * 1000:.0f} ms")
+    figures = {key: _figures(trees[key], runs[key]) for key in trees}
+    # The solves are deterministic: one run's objectives and iterations stand for all.
+    objective_ratios = [b["objective"] / a["objective"]
+                        for a, b in zip(runs["a"][0], runs["b"][0])]
+    comparison = {
+        "median_time_a_over_b": figures["a"]["time_s"]["median"] / figures["b"]["time_s"]["median"],
+        "two_contacts_median_a_over_b": (figures["a"]["two_contacts_time_s"]["median"]
+                                         / figures["b"]["two_contacts_time_s"]["median"]),
+        "objective_b_over_a": summary(objective_ratios),
+        "objective_b_worse_1_5x": sum(r > 1.5 for r in objective_ratios),
+        "objective_b_better_1_5x": sum(r < 1 / 1.5 for r in objective_ratios),
+        "iterations_b_over_a": figures["b"]["iterations_sum"] / figures["a"]["iterations_sum"],
+    }
+    write(args.name, {"command": " ".join(["python bench/bench_posture_ab.py"] + sys.argv[1:]),
+                      "figures": figures, "comparison": comparison})
+    print(json.dumps(comparison, indent=1))
+
+
+def _figures(tree, runs):
+    # per problem, the median over the runs
+    times = [statistics.median(r["time_s"] for r in problem) for problem in zip(*runs)]
+    first = runs[0]
+    two = [t for t, r in zip(times, first)
+           if r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2]
+    return {"tree": str(tree), "commit": _commit(tree), "problems": len(first),
+            "verified": sum(r["verified"] for r in first), "time_s": summary(times),
+            "two_contacts_time_s": summary(two),
+            "iterations_sum": sum(r["iterations"] for r in first)}
+
+
+def _median_time(records):
+    return statistics.median(r["time_s"] for r in records)
+
+
+def _commit(tree: Path) -> str:
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
+                          text=True).stdout.strip()
+
+
+if __name__ == "__main__":
+    main()
