@@ -21,11 +21,12 @@ def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_di
     events.wait_matched(1)
     late = ros_client.subscribe("/posture_generator_join2/solutions", qos(depth=1000))
     rid = "join"
-    # a long objective phase per posture keeps the plan running (about 10 s) well past the time
-    # a second generator process needs to start and be discovered
+    # The exact Hessian's slower postures keep the plan running (about 9 s here, against 3.6 s
+    # with the default mode even at 400 objective iterations, which stop early once acceptable)
+    # well past the time a second generator process needs to start and be discovered.
     call = PlanCall(ros_client, f"/{name}/plan_contacts",
                     {"scenario": S2, "strategy": "optimal", "request_id": rid,
-                     "solver_options": {"optimization_iterations": 400}})
+                     "solver_options": {"hessian": "exact"}})
     events.wait_for(lambda ms: any(m.get("request_id") == rid and m.get("kind") == "child_solved"
                                    for m in ms), timeout=120)
     joined = posture_generator_process(ros_log_dir, name="posture_generator_join2")
