@@ -321,12 +321,12 @@ class StaticTorques:
         mask = self.system.support_mask
         deeper = self.system.deeper_dof
         for contact in self.contacts:
-            sign = self._sign(contact)
-            if not sign.any():
+            sign = self.signs[contact.id]
+            if sign is None:
                 continue
             points = contact_points(kin, contact)
             forces = x[self.layout.forces(contact.id)].reshape(4, 3)
-            k, mixed = wrench_on_twist(curv, deeper, sign * multipliers, points, forces,
+            k, mixed = wrench_on_twist(curv, deeper, sign[:, 0] * multipliers, points, forces,
                                        mask[contact.a.joint_id].astype(float))
             hessian[:nv, :nv] += k
             for corner in range(4):
