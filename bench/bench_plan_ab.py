@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from common import CONFIG, summary, write
+from common import commit_of, CONFIG, summary, write
 
 # Run inside each checkout's own interpreter path: plan once, print the wall time and the plan.
 CHILD = r"""
@@ -94,7 +94,7 @@ def main():
             print(f"{key} {tree}: {last['wall_s']:.2f} s, {last['status']}, "
                   f"{last['postures_solved']} postures, cost {last['cumulative_cost']}, "
                   f"Ipopt {last['ipopt']}")
-    figures = {key: {"tree": str(trees[key]), "commit": _commit(trees[key]),
+    figures = {key: {"tree": str(trees[key]), "commit": commit_of(trees[key]),
                      "site": str(sites[key]) if sites[key] else None,
                      "wall_s": summary([r["wall_s"] for r in runs[key]]), "runs": runs[key]}
                for key in trees}
@@ -103,11 +103,6 @@ def main():
                       "scenario": args.scenario, "strategy": args.strategy, "figures": figures,
                       "a_over_b": ratio})
     print(f"median A / median B = {ratio:.2f}")
-
-
-def _commit(tree: Path) -> str:
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
-                          text=True).stdout.strip()
 
 
 if __name__ == "__main__":

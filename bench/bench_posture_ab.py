@@ -20,7 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from common import RESULTS, summary, write
+from common import commit_of, RESULTS, summary, write
 
 BENCH = Path(__file__).resolve().parent
 
@@ -76,7 +76,7 @@ def _figures(tree, runs):
     first = runs[0]
     two = [t for t, r in zip(times, first)
            if r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2]
-    return {"tree": str(tree), "commit": _commit(tree), "problems": len(first),
+    return {"tree": str(tree), "commit": commit_of(tree), "problems": len(first),
             "verified": sum(r["verified"] for r in first), "time_s": summary(times),
             "two_contacts_time_s": summary(two),
             "iterations_sum": sum(r["iterations"] for r in first)}
@@ -84,11 +84,6 @@ def _figures(tree, runs):
 
 def _median_time(records):
     return statistics.median(r["time_s"] for r in records)
-
-
-def _commit(tree: Path) -> str:
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
-                          text=True).stdout.strip()
 
 
 if __name__ == "__main__":

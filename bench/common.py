@@ -27,10 +27,8 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
-                            capture_output=True, text=True).stdout.strip()
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "system": platform.platform(), "commit": commit,
+            "system": platform.platform(), "commit": commit_of(ROOT),
             "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "speed": machine_speed()}
 
@@ -60,6 +58,12 @@ def machine_speed() -> dict:
             times.append(time.perf_counter() - started)
         return statistics.median(times)
     return {"python_loop_s": median_time(python_loop), "small_numpy_s": median_time(small_numpy)}
+
+
+def commit_of(tree: Path) -> str:
+    """The short commit a checkout is at (benchmarks comparing two checkouts record both)."""
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
+                          text=True).stdout.strip()
 
 
 def summary(values) -> dict:
