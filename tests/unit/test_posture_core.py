@@ -324,6 +324,41 @@ def test_collision_pairs_floating_robot_on_environment(biped_system):
     assert _pair("biped/left_shin", "biped/right_shin") in standing
 
 
+@pytest.mark.parametrize("scenario", ["seed_s2_two_platforms", "biped_standing",
+                                      "panda_ur5_box_handover"])
+def test_pairs_closer_than_a_threshold_are_the_ones_coal_finds(scenario):
+    """The bounding-sphere shortcut must not change which pairs count as close: at random
+    configurations (boxes, capsules and mesh hulls, near and penetrating), the pairs it keeps
+    are exactly those whose coal distance is below each threshold."""
+    from posture_generator.core.constraints import PairDistances
+    from posture_generator.core.kinematics import Kinematics
+    system = build_system(library(), scenario)
+    pairs = system.collision_pairs([])
+    distances = PairDistances(system)
+    rng = np.random.default_rng(7)
+    model = system.model
+    lower = np.maximum(model.lowerPositionLimit, -np.pi)
+    upper = np.minimum(model.upperPositionLimit, np.pi)
+    checked = 0
+    for _ in range(5):
+        dq = np.zeros(model.nv)
+        for joint_id in range(1, model.njoints):
+            joint = model.joints[joint_id]
+            if joint.nq == 1:
+                target = rng.uniform(lower[joint.idx_q], upper[joint.idx_q])
+                dq[joint.idx_v] = target - system.q_default[joint.idx_q]
+            else:   # a free body: moved and turned by up to 0.3 m / 0.5 rad
+                dq[joint.idx_v:joint.idx_v + 3] = rng.uniform(-0.3, 0.3, 3)
+                dq[joint.idx_v + 3:joint.idx_v + 6] = rng.uniform(-0.5, 0.5, 3)
+        kin = Kinematics(system, system.q_default, dq)
+        exact = PairDistances(system).distances(kin, pairs)
+        for threshold in (-0.02, 0.0, system.margin, system.margin + 0.15, 0.5):
+            expected = [p for p, d in zip(pairs, exact) if d < threshold]
+            assert distances.closer_than(kin, pairs, threshold) == expected
+            checked += len(expected)
+    assert checked > 0   # the configurations bring some pairs close
+
+
 def test_collision_pairs_scenario_exclusions():
     scenario = s1_dict()
     scenario["collision"]["exclude"] = [["platform/left_link4", "platform/right_link4"]]

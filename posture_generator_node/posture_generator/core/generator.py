@@ -312,14 +312,12 @@ class PostureGenerator:
         return q
 
     def _near_pairs(self, kin, candidates, margin):
-        distances = self._pair_distances.distances(kin, candidates)
-        return [p for p, d in zip(candidates, distances) if d < margin + ACTIVATION_DISTANCE]
+        return self._pair_distances.closer_than(kin, candidates, margin + ACTIVATION_DISTANCE)
 
     def _violated_pairs(self, nlp, candidates, active, margin):
         active = set(active)
         unconstrained = [p for p in candidates if p not in active]
-        distances = self._pair_distances.distances(nlp.kin, unconstrained)
-        return [p for p, d in zip(unconstrained, distances) if d < margin - 1e-7]
+        return self._pair_distances.closer_than(nlp.kin, unconstrained, margin - 1e-7)
 
     def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit):
         problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,

@@ -113,6 +113,7 @@ class System:
         self.collision = scenario.get("collision", {})
         self.margin = float(self.collision.get("margin", 0.01))
         self._exclusions = self._parse_exclusions(self.collision.get("exclude", []))
+        self._checked_pairs = self._pairs_to_check()
         self.q_default = self._default_configuration()
         self.unactuated_dofs, self.actuated_dofs = self._dof_partition()
         self.effort = np.asarray(self.model.effortLimit, float)
@@ -330,10 +331,15 @@ class System:
         return self._entity_of_frame.get(frame_id, "")
 
     def collision_pairs(self, contacts: list[Contact]) -> list[tuple[int, int]]:
-        """Pairs of geometry items that must keep the margin in a posture with these contacts."""
-        touching = set()
-        for contact in contacts:
-            touching.add(frozenset([_body_key(contact.a), _body_key(contact.b)]))
+        """Pairs of geometry items that must keep the margin in a posture with these contacts:
+        the scenario's checked pairs but those between two bodies in contact."""
+        touching = {frozenset([_body_key(c.a), _body_key(c.b)]) for c in contacts}
+        return [pair for pair, bodies in self._checked_pairs if bodies not in touching]
+
+    def _pairs_to_check(self) -> list:
+        """(pair, its two bodies) for every pair of items the scenario's rules leave to check,
+        whatever the contacts: not on one body, not both fixed to the world, not on two bodies
+        of one entity joined by a single joint, not excluded by the scenario."""
         pairs = []
         for i, gi in enumerate(self.geometries):
             for k in range(i + 1, len(self.geometries)):
@@ -344,9 +350,7 @@ class System:
                     continue
                 if frozenset([(gi.entity, gi.link), (gk.entity, gk.link)]) in self._exclusions:
                     continue
-                if frozenset([_item_key(gi), _item_key(gk)]) in touching:
-                    continue
-                pairs.append((i, k))
+                pairs.append(((i, k), frozenset([_item_key(gi), _item_key(gk)])))
         return pairs
 
     def _joint_distance(self, j1: int, j2: int) -> int:
