@@ -105,7 +105,7 @@ class Probe:
     def _near_log_singularity(self, x) -> bool:
         """log3 is not differentiable at a rotation by pi: keep the points away from it."""
         nlp = self.nlp
-        nlp._cached_x = None
+        nlp._cached_key = None
         nlp._evaluate(x)
         start = 0
         for block in nlp.blocks:
@@ -117,7 +117,7 @@ class Probe:
 
     def _measure(self, x):
         nlp = self.nlp
-        nlp._cached_x = None
+        nlp._cached_key = None
         nlp._evaluate(x)
         jac = np.zeros((nlp.m, nlp.n))
         jac[nlp.rows, nlp.cols] = nlp.jac_values
@@ -197,7 +197,7 @@ HESSIAN_RTOL = 1e-4   # |H_fd - H| <= HESSIAN_RTOL * (1 + max |H|); gravity is i
 
 
 def _lagrangian_gradient(nlp, x, multipliers, objective_factor):
-    nlp._cached_x = None
+    nlp._cached_key = None
     nlp._evaluate(x)
     return objective_factor * nlp.grad + np.bincount(
         nlp.cols, weights=nlp.jac_values * multipliers[nlp.rows], minlength=nlp.n)
@@ -214,7 +214,7 @@ def test_lagrangian_hessian_matches_finite_differences(probe, part):
         x = point["x"]
         multipliers = np.where(probe.kinds == part, rng.normal(size=nlp.m), 0.0)
         objective_factor = 0.7 if part == "objective" else 0.0
-        nlp._cached_x = None
+        nlp._cached_key = None
         hessian = nlp.lagrangian_hessian(x, multipliers, objective_factor)
         hessian_fd = np.zeros_like(hessian)
         for i in range(nlp.n):
@@ -244,7 +244,7 @@ def test_hessian_structure_is_the_lower_triangle(probe):
 def test_objective_has_its_terms(probe):
     """The s1 probe exercises the object-distance term, both exercise the torque term."""
     nlp = probe.nlp
-    nlp._cached_x = None
+    nlp._cached_key = None
     nlp._evaluate(probe.points[0]["x"])
     assert nlp.terms["torque"] > 0.0
     if nlp.goal is not None:
