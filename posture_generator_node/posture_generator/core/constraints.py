@@ -488,20 +488,19 @@ class PairDistances:
         """
         if not pairs:
             return []
-        transforms = self._transforms(kin, range(len(self.radii)))
-        centres = np.array([t.translation for t in transforms.values()])
+        transforms = kin.geometry_placements
+        centres = np.array([t.translation for t in transforms])
         index = np.asarray(pairs, int)
         first, second = index[:, 0], index[:, 1]
         gaps = np.linalg.norm(centres[first] - centres[second], axis=1) \
             - self.radii[first] - self.radii[second]
         maybe = [pairs[row] for row in np.flatnonzero(gaps < threshold + self.SPHERE_SLACK)]
-        return [pair for pair, distance in zip(maybe, self._distances(kin, maybe, transforms))
+        return [pair for pair, distance in zip(maybe, self._distances(kin, maybe))
                 if distance < threshold]
 
-    def _distances(self, kin, pairs, transforms=None):
+    def _distances(self, kin, pairs):
         """Each pair's distance in turn, self.result holding its witnesses meanwhile."""
-        if transforms is None:
-            transforms = self._transforms(kin, {g for pair in pairs for g in pair})
+        transforms = kin.geometry_placements
         result, request = self.result, self.request
         for pair in pairs:
             functor = self._functors.get(pair)
@@ -511,10 +510,6 @@ class PairDistances:
                                                                       geometries[pair[1]].shape)
             result.clear()
             yield functor(transforms[pair[0]], transforms[pair[1]], request, result)
-
-    def _transforms(self, kin, geometry_ids) -> dict:
-        geometries = self.system.geometries
-        return {g: geometry_transform(kin, geometries[g]) for g in geometry_ids}
 
 
 def _skews(points) -> np.ndarray:
@@ -533,9 +528,3 @@ def _core_radius(shape) -> float:
     if isinstance(shape, (coal.Capsule, coal.Sphere)):
         return float(shape.radius)
     return 0.0
-
-
-def geometry_transform(kin, item) -> pin.SE3:
-    # coal takes pinocchio's SE3 as a transform as it is: 1.4x faster distances than building
-    # a coal.Transform3s from its rotation and translation arrays.
-    return kin.joint_placements[item.joint_id] * item.placement

@@ -21,7 +21,15 @@ class Kinematics:
         self.columns = data.J.copy()
         self.gravity_torque = pin.computeGeneralizedGravity(model, data, self.q).copy()
         self.gravity_torque_dq = pin.computeGeneralizedGravityDerivatives(model, data, self.q).copy()
-        self.joint_placements = [data.oMi[i].copy() for i in range(model.njoints)]
+        pin.updateGeometryPlacements(model, data, system.geometry_model, system.geometry_data)
+        # This point's placements outlive the next point's computation, which overwrites data:
+        # one C++ copy of each vector (listed for quick indexing; the lists refer into the
+        # copies), 10x cheaper than copying the placements one by one. coal takes pinocchio's
+        # SE3 as a transform as it is.
+        self._joint_vector = data.oMi.copy()
+        self.joint_placements = self._joint_vector.tolist()
+        self._geometry_vector = system.geometry_data.oMg.copy()
+        self.geometry_placements = self._geometry_vector.tolist()   # by System.geometries index
         self.frame_placements = data.oMf
 
     def frame(self, frame_id: int) -> pin.SE3:

@@ -107,6 +107,8 @@ class System:
         self.model.gravity = pin.Motion(np.concatenate(
             [np.asarray(scenario.get("gravity", [0.0, 0.0, -9.81]), float), np.zeros(3)]))
         self.geometries = self._collision_items(geometry)
+        # Pinocchio places all collision items at once (Kinematics), in self.geometries' order.
+        self.geometry_model, self.geometry_data = geometry, pin.GeometryData(geometry)
         self.surfaces = {n: self._surface(n, s) for n, s in scenario.get("surfaces", {}).items()}
         self.contacts = {c: self._contact(c, s) for c, s in scenario.get("contacts", {}).items()}
         self._check_postures()
