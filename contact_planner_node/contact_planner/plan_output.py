@@ -12,6 +12,7 @@ import queue
 import threading
 from pathlib import Path
 
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -166,14 +167,17 @@ class PlanSession:
     def _send(self, stream: str, msg):
         publisher = self.outputs.publishers[stream]
         time_ns = self.outputs.node.get_clock().now().nanoseconds
+        # Serialised once, for the publisher and the bag alike: converting a posture's marker
+        # array to CDR takes about 9 ms, and publishing the message object would do it again.
+        data = serialize_message(msg)
         try:
-            publisher.publish(msg)
+            publisher.publish(data)
         except Exception:  # the context is shutting down; the bag still gets the message
             pass
         if self.recorder is not None and not self.recorder.closed:
             _cls, type_name, qos = STREAMS[stream]
             try:
-                self.recorder.record(publisher.topic_name, type_name, msg, qos, time_ns)
+                self.recorder.record(publisher.topic_name, type_name, data, qos, time_ns)
             except ValueError:  # closed meanwhile (shutdown)
                 pass
 

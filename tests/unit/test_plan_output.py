@@ -6,6 +6,10 @@ import threading
 import time
 from types import SimpleNamespace
 
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
 from contact_planner.plan_output import PlanSession
 
 
@@ -30,7 +34,9 @@ class GatedVisualizer:
         if result.get("undrawable"):
             raise ValueError("no model")
         self.drawn.append(caption)
-        return f"markers:{caption}"
+        label = Marker()
+        label.text = caption
+        return MarkerArray(markers=[label])
 
     def joint_states(self, result, stamp):
         return []
@@ -64,8 +70,11 @@ def test_output_keeps_the_order_it_was_handed_over_in_and_close_drains_it():
     session.close()
     assert _topics(log) == ["events", "posture_results", "markers", "posture_results", "events",
                             "plan", "markers"]
-    assert json.loads(log[0][1].data) == {"kind": "child_solved", "n": 1}
-    assert outputs.visualizer.drawn == ["solved {C1}", "1: {C1} start"]
+    # what is published is the message's CDR, the bytes the bag records
+    assert json.loads(deserialize_message(log[0][1], String).data) == {"kind": "child_solved", "n": 1}
+    markers = [deserialize_message(data, MarkerArray) for topic, data in log
+               if topic.endswith("/markers")]
+    assert [m.markers[0].text for m in markers] == ["solved {C1}", "1: {C1} start"]
 
 
 def test_the_search_does_not_wait_for_the_drawing():
