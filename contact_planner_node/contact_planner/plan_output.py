@@ -22,6 +22,7 @@ from .recording.topics import rclpy_qos
 from .visualization import PostureVisualizer
 
 CLOSE_TIMEOUT_S = 30.0   # a session's sender has this long to drain when its plan ends
+DRAWINGS_KEPT = 64       # drawings of solved postures kept for the plan's end to reuse
 
 # publisher name (private to the node) -> (message class, type name, QoS)
 STREAMS = {
@@ -80,6 +81,7 @@ class PlanSession:
         if outputs.record:
             self.recorder = PlanRecorder(outputs.recording_dir, request_id or "plan")
         self._solved = 0
+        self._drawings = {}   # id(result) -> (result, (markers, joint states)), newest last
         self._outbox = queue.SimpleQueue()
         self._sender = threading.Thread(target=self._send_all, name=f"plan-output-{request_id}",
                                         daemon=True)
@@ -155,14 +157,32 @@ class PlanSession:
         node, visualizer = self.outputs.node, self.outputs.visualizer
         stamp = node.get_clock().now()
         try:
-            markers = visualizer.marker_array(result, stamp=stamp.to_msg(), caption=caption)
-            states = visualizer.joint_states(result, stamp=stamp.to_msg())
+            drawing = self._redrawn(result, stamp, caption)
+            if drawing is None:
+                drawing = (visualizer.marker_array(result, stamp=stamp.to_msg(), caption=caption),
+                           visualizer.joint_states(result, stamp=stamp.to_msg()))
+                self._keep_drawing(result, drawing)
         except Exception as exc:  # a model that cannot be drawn must not stop the plan
             node.get_logger().warning(f"cannot draw posture {caption}: {exc!r}")
             return
+        markers, states = drawing
         self._send("markers", markers)
         for state in states:
             self._send("joint_states", state)
+
+    def _redrawn(self, result, stamp, caption):
+        """The drawing of a result drawn earlier in this plan (the plan's postures at its end
+        were drawn when solved), restamped and recaptioned; None if it was not kept."""
+        kept = self._drawings.get(id(result))
+        if kept is None or kept[0] is not result:
+            return None
+        return self.outputs.visualizer.restamped(*kept[1], stamp=stamp.to_msg(), caption=caption)
+
+    def _keep_drawing(self, result, drawing):
+        # The result itself is kept with its drawing, so that its id is not reused meanwhile.
+        self._drawings[id(result)] = (result, drawing)
+        if len(self._drawings) > DRAWINGS_KEPT:
+            del self._drawings[next(iter(self._drawings))]   # the oldest
 
     def _send(self, stream: str, msg):
         publisher = self.outputs.publishers[stream]

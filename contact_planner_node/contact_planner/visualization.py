@@ -496,6 +496,23 @@ class PostureVisualizer:
             text.text = caption
         return array
 
+    @staticmethod
+    def restamped(markers, states: list, *, stamp, caption: str):
+        """A drawing made by marker_array (with a caption) and joint_states, again: the same
+        posture at a new time under a new caption, without building its markers anew (10 ms
+        for a two-platform scene). Changes the messages in place; None if there is no caption
+        marker to change."""
+        captions = [m for m in markers.markers if m.ns == "caption"]
+        if len(captions) != 1:
+            return None
+        header_stamp = _stamp(stamp)
+        for message in markers.markers:
+            message.header.stamp = header_stamp
+        captions[0].text = caption
+        for state in states:
+            state.header.stamp = header_stamp
+        return markers, states
+
     def joint_states(self, result: dict, *, stamp=None) -> list:
         """One ``sensor_msgs/JointState`` per robot entity: names ``<entity>/<joint>``,
         positions, and efforts = the posture's static joint torques."""

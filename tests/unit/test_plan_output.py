@@ -7,10 +7,12 @@ import time
 from types import SimpleNamespace
 
 from rclpy.serialization import deserialize_message
+from builtin_interfaces.msg import Time
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from contact_planner.plan_output import PlanSession
+from contact_planner.visualization import PostureVisualizer
 
 
 class FakePublisher:
@@ -34,9 +36,12 @@ class GatedVisualizer:
         if result.get("undrawable"):
             raise ValueError("no model")
         self.drawn.append(caption)
-        label = Marker()
-        label.text = caption
-        return MarkerArray(markers=[label])
+        markers = [Marker(ns="robot/collision"), Marker(ns="caption", text=caption)]
+        for marker in markers:
+            marker.header.stamp = stamp
+        return MarkerArray(markers=markers)
+
+    restamped = staticmethod(PostureVisualizer.restamped)
 
     def joint_states(self, result, stamp):
         return []
@@ -44,8 +49,11 @@ class GatedVisualizer:
 
 def _outputs():
     log = []
-    clock = SimpleNamespace(now=lambda: SimpleNamespace(nanoseconds=time.time_ns(),
-                                                        to_msg=lambda: None))
+    def now():
+        ns = time.time_ns()
+        return SimpleNamespace(nanoseconds=ns, to_msg=lambda: Time(sec=ns // 10**9,
+                                                                   nanosec=ns % 10**9))
+    clock = SimpleNamespace(now=now)
     logger = SimpleNamespace(warning=lambda text: log.append(("warning", text)),
                              error=lambda text: log.append(("error", text)))
     node = SimpleNamespace(get_clock=lambda: clock, get_logger=lambda: logger)
@@ -74,7 +82,7 @@ def test_output_keeps_the_order_it_was_handed_over_in_and_close_drains_it():
     assert json.loads(deserialize_message(log[0][1], String).data) == {"kind": "child_solved", "n": 1}
     markers = [deserialize_message(data, MarkerArray) for topic, data in log
                if topic.endswith("/markers")]
-    assert [m.markers[0].text for m in markers] == ["solved {C1}", "1: {C1} start"]
+    assert [m.markers[1].text for m in markers] == ["solved {C1}", "1: {C1} start"]
 
 
 def test_the_search_does_not_wait_for_the_drawing():
@@ -125,3 +133,26 @@ def test_close_twice_is_harmless():
     session.close()
     session.close()
     assert _topics(log) == ["events"]
+
+
+def test_the_plan_at_its_end_reuses_the_drawings_of_its_postures():
+    """The plan's postures were drawn when solved: at the end they are sent again restamped
+    and recaptioned, not drawn anew; a posture not drawn before is drawn."""
+    outputs, log = _outputs()
+    session = PlanSession(outputs, "r6")
+    first, second = {"status": "solved", "contact_ids": ["C1"]}, {"status": "solved"}
+    session.results([first])
+    session.plan({"status": "goal_reached",
+                  "postures": [{"contacts": ["C1"], "result": first},
+                               {"contacts": ["C1", "C2"], "result": second,
+                                "transition": "transfer"}]})
+    session.close()
+    assert outputs.visualizer.drawn == ["solved {C1}", "2: {C1,C2} transfer"]
+    markers = [deserialize_message(data, MarkerArray) for topic, data in log
+               if topic.endswith("/markers")]
+    assert [m.markers[1].text for m in markers] == ["solved {C1}", "1: {C1} start",
+                                                    "2: {C1,C2} transfer"]
+    stamps = [(m.markers[0].header.stamp.sec, m.markers[0].header.stamp.nanosec)
+              for m in markers[:2]]
+    assert stamps[1] > stamps[0]   # the reused drawing carries the time it was sent again
+    assert all(m.header.stamp == markers[1].markers[0].header.stamp for m in markers[1].markers)
