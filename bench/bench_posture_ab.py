@@ -56,8 +56,12 @@ def main():
     # The solves are deterministic: one run's objectives and iterations stand for all.
     objective_ratios = [b["objective"] / a["objective"]
                         for a, b in zip(runs["a"][0], runs["b"][0])]
+    # Problem by problem (each time the median over its runs): the ratios' median does not
+    # depend on which problems happen to sit in the middle of either distribution.
+    paired = [a / b for a, b in zip(_problem_times(runs["a"]), _problem_times(runs["b"]))]
     comparison = {
         "median_time_a_over_b": figures["a"]["time_s"]["median"] / figures["b"]["time_s"]["median"],
+        "time_a_over_b_per_problem": summary(paired),
         "two_contacts_median_a_over_b": (figures["a"]["two_contacts_time_s"]["median"]
                                          / figures["b"]["two_contacts_time_s"]["median"]),
         "objective_b_over_a": summary(objective_ratios),
@@ -70,9 +74,13 @@ def main():
     print(json.dumps(comparison, indent=1))
 
 
+def _problem_times(runs):
+    """Per problem, the median of its time over the runs."""
+    return [statistics.median(r["time_s"] for r in problem) for problem in zip(*runs)]
+
+
 def _figures(tree, runs):
-    # per problem, the median over the runs
-    times = [statistics.median(r["time_s"] for r in problem) for problem in zip(*runs)]
+    times = _problem_times(runs)
     first = runs[0]
     two = [t for t, r in zip(times, first)
            if r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2]
