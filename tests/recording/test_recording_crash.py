@@ -116,3 +116,43 @@ def test_sigterm_handler_closing_the_recorder_leaves_a_finished_file(tmp_path):
     assert summary is not None and summary.statistics.message_count == len(seqs) >= 200
     assert seqs == list(range(len(seqs)))
     assert [m.msg["seq"] for m in iter_messages(path)] == seqs
+
+
+def test_a_signal_handler_that_closes_and_raises_mid_write_leaves_a_finished_file(tmp_path):
+    """The signal lands while a message is being written (the write signals the process itself
+    and lingers): a handler that closes the recorder and raises, as sys.exit or Ctrl-C do, must
+    find the write finished, so the closed file holds every message. Python runs handlers in
+    the main thread between bytecodes: a write done by the main thread itself is cut in two."""
+    from std_msgs.msg import String
+    from contact_planner.recording import PlanRecorder
+
+    recorder = PlanRecorder(tmp_path, "signal mid write")
+    for i in range(5):
+        recorder.record("/contact_planner/events", "std_msgs/msg/String", String(data=f"m{i}"))
+    writer_add = recorder._writer.add_message
+
+    def add_with_a_signal_inside(channel_id, log_time, data, publish_time, sequence=0):
+        os.kill(os.getpid(), signal.SIGUSR1)
+        time.sleep(0.2)            # the handler has had every chance to run by now
+        writer_add(channel_id, log_time, data, publish_time, sequence)
+
+    class Interrupted(Exception):
+        pass
+
+    def on_signal(signum, frame):
+        recorder.close()
+        raise Interrupted
+
+    recorder._writer.add_message = add_with_a_signal_inside
+    previous = signal.signal(signal.SIGUSR1, on_signal)
+    try:
+        with pytest.raises(Interrupted):
+            recorder.record("/contact_planner/events", "std_msgs/msg/String", String(data="m5"))
+            time.sleep(1.0)        # the handler may also run once the record call has returned
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+    assert recorder.closed
+    with open(recorder.path, "rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_summary().statistics.message_count == 6
+    assert [m.msg for m in iter_messages(recorder.path)] == [f"m{i}" for i in range(6)]

@@ -30,6 +30,7 @@ import atexit
 import datetime as _dt
 import os
 import re
+import sys
 import threading
 import time
 from pathlib import Path
@@ -79,7 +80,7 @@ class PlanRecorder:
     ``PlanRecorder(directory, request_id)`` creates ``directory`` if needed and opens
     ``<directory>/<request_id>_<UTC time>.mcap`` at once (:attr:`path`). Thread safe.
     Use as a context manager, or call :meth:`close` in a ``finally`` (it is idempotent, and safe
-    to call from a signal handler: re-entered in the middle of a write, it closes right after).
+    to call from a signal handler: a write it interrupts ends first, see :meth:`_locked_call`).
     """
 
     def __init__(self, directory, request_id, *, compression: str = "zstd",
@@ -97,8 +98,6 @@ class PlanRecorder:
         self._fsync = bool(fsync)
         self._ros_distro = ros_distro or os.environ.get("ROS_DISTRO", "jazzy")
         self._lock = threading.Lock()
-        self._owner = None            # thread id inside a locked section
-        self._close_requested = False
         self._closed = False
         self._stream, self.path = self._open_new(bag_file_name(request_id, when))
         self._compression = compression
@@ -151,50 +150,20 @@ class PlanRecorder:
         type_name = definitions.normalize_type(msg_type_name)
         data = wire_bytes(data, type_name)
         log_time = int(time.time_ns() if time_ns is None else time_ns)
-        with self._locked():
-            if self._closed:
-                raise ValueError(f"recorder of {self.path} is closed")
-            channel_id = self._channel(topic, type_name, qos_profile_yaml)
-            sequence = self._sequence[channel_id]
-            self._sequence[channel_id] = sequence + 1
-            self._writer.add_message(channel_id, log_time, data, log_time, sequence)
-            self.message_count += 1
-            self._counts[topic] += 1
-            self._first_time = log_time if self._first_time is None else min(self._first_time,
-                                                                            log_time)
-            self._last_time = log_time if self._last_time is None else max(self._last_time,
-                                                                          log_time)
-            now = time.monotonic()
-            if self._pending_messages == 0:
-                self._pending_since = now
-            self._pending_messages += 1
-            self._pending_bytes += len(data) + 64
-            if (self._pending_messages >= self._chunk_messages
-                    or self._pending_bytes >= self._chunk_bytes
-                    or now - self._pending_since >= self._flush_interval_s):
-                self._flush_locked()
+        self._locked_call(self._add_locked, topic, type_name, data, qos_profile_yaml, log_time)
 
     def flush(self) -> None:
         """End the current chunk and hand it to the operating system (e.g. once per search step)."""
-        with self._locked():
-            if not self._closed:
-                self._flush_locked()
+        self._locked_call(self._flush_if_open)
 
     def close(self) -> str:
         """Finish the file (last chunk, rosbag2 metadata, summary, footer); returns its path."""
-        if self._owner == threading.get_ident():
-            # Re-entered (a signal handler interrupted a write of this thread): close right
-            # after that write, from _locked().
-            self._close_requested = True
-            return str(self.path)
-        with self._locked():
-            self._close_locked()
+        self._locked_call(self._close_locked)
         return str(self.path)
 
     def topics(self) -> dict[str, str]:
         """Topic -> type of what was recorded so far."""
-        with self._locked():
-            return {t: c[1] for t, c in self._channels.items()}
+        return self._locked_call(lambda: {t: c[1] for t, c in self._channels.items()})
 
     def __enter__(self):
         return self
@@ -214,26 +183,64 @@ class PlanRecorder:
                 candidate = base.with_name(f"{base.stem}-{n}{base.suffix}")
                 n += 1
 
-    class _Guard:
-        def __init__(self, recorder):
-            self.recorder = recorder
+    def _locked_call(self, work, *args):
+        """work(*args) under the lock, never interrupted by a signal handler.
 
-        def __enter__(self):
-            self.recorder._lock.acquire()
-            self.recorder._owner = threading.get_ident()
+        Python runs signal handlers in the main thread, between any two bytecodes: a handler
+        that raises (KeyboardInterrupt, sys.exit) in the middle of a write leaves a half-written
+        message in the chunk, which the close then seals into the file. Called from the main
+        thread, the work is therefore done by a thread of its own while the main thread waits;
+        a handler that interrupts the wait and closes the recorder waits for the lock, i.e. for
+        the write to end.
+        """
+        if threading.current_thread() is not threading.main_thread() or sys.is_finalizing():
+            with self._lock:
+                return work(*args)
+        outcome = {}
 
-        def __exit__(self, *exc):
-            recorder = self.recorder
+        def run():
             try:
-                if recorder._close_requested and not recorder._closed:
-                    recorder._close_locked()
-            finally:
-                recorder._owner = None
-                recorder._lock.release()
-            return False
+                with self._lock:
+                    outcome["value"] = work(*args)
+            except BaseException as exc:  # handed to the caller
+                outcome["error"] = exc
 
-    def _locked(self):
-        return PlanRecorder._Guard(self)
+        worker = threading.Thread(target=run, name="plan-recorder")
+        try:
+            worker.start()
+        except RuntimeError:   # no new threads at interpreter shutdown (atexit)
+            with self._lock:
+                return work(*args)
+        worker.join()
+        if "error" in outcome:
+            raise outcome["error"]
+        return outcome.get("value")
+
+    def _add_locked(self, topic, type_name, data, qos_profile_yaml, log_time) -> None:
+        if self._closed:
+            raise ValueError(f"recorder of {self.path} is closed")
+        channel_id = self._channel(topic, type_name, qos_profile_yaml)
+        sequence = self._sequence[channel_id]
+        self._sequence[channel_id] = sequence + 1
+        self._writer.add_message(channel_id, log_time, data, log_time, sequence)
+        self.message_count += 1
+        self._counts[topic] += 1
+        self._first_time = log_time if self._first_time is None else min(self._first_time,
+                                                                        log_time)
+        self._last_time = log_time if self._last_time is None else max(self._last_time, log_time)
+        now = time.monotonic()
+        if self._pending_messages == 0:
+            self._pending_since = now
+        self._pending_messages += 1
+        self._pending_bytes += len(data) + 64
+        if (self._pending_messages >= self._chunk_messages
+                or self._pending_bytes >= self._chunk_bytes
+                or now - self._pending_since >= self._flush_interval_s):
+            self._flush_locked()
+
+    def _flush_if_open(self) -> None:
+        if not self._closed:
+            self._flush_locked()
 
     def _channel(self, topic: str, type_name: str, qos) -> int:
         known = self._channels.get(topic)
