@@ -445,7 +445,7 @@ class CollisionMargins:
 
 
 class PairDistances:
-    """coal distances of geometry pairs at one configuration (placements computed once)."""
+    """coal distances of geometry pairs at one configuration (the items placed by Kinematics)."""
 
     # Bounding spheres rule a pair out only this far beyond a threshold, so that GJK's own
     # tolerance cannot make a pair the spheres ruled out come out closer than the threshold.
