@@ -457,10 +457,7 @@ class PairDistances:
         self.request.enable_signed_distance = True
         self.result = coal.DistanceResult()
         self.radii = np.array([g.radius for g in system.geometries])
-        # One coal functor per pair: it resolves the two shapes' types once instead of at every
-        # call (1.3x faster than coal.distance; the same numbers, its GJK starts from the same
-        # default guess every time).
-        self._functors = {}
+        self._functors = system.distance_functors
 
     def compute(self, kin, pairs):
         """Signed distances, witness points and normals (from the first to the second)."""

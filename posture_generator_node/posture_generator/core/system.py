@@ -116,6 +116,11 @@ class System:
         self.margin = float(self.collision.get("margin", 0.01))
         self._exclusions = self._parse_exclusions(self.collision.get("exclude", []))
         self._checked_pairs = self._pairs_to_check()
+        # (i, k) -> coal.ComputeDistance, filled by PairDistances and shared by all of them (each
+        # NLP, each result): a functor resolves the two shapes' types once instead of at every
+        # call, 1.3x faster than coal.distance with the same numbers (its GJK starts from the
+        # same default guess every time). Like `data`, not for concurrent solves of one System.
+        self.distance_functors: dict = {}
         self.q_default = self._default_configuration()
         self.unactuated_dofs, self.actuated_dofs = self._dof_partition()
         self.effort = np.asarray(self.model.effortLimit, float)
