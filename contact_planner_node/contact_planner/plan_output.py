@@ -174,7 +174,7 @@ class PlanSession:
         """The drawing of a result drawn earlier in this plan (the plan's postures at its end
         were drawn when solved), restamped and recaptioned; None if it was not kept."""
         kept = self._drawings.get(id(result))
-        if kept is None or kept[0] is not result:
+        if kept is None:
             return None
         return self.outputs.visualizer.restamped(*kept[1], stamp=stamp.to_msg(), caption=caption)
 
