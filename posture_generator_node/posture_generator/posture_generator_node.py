@@ -12,8 +12,9 @@ instance started with ``-r __node:=posture_generator_2`` serves /posture_generat
 
 Response: ``success`` is True iff the request was valid and was solved to a status: the
 posture result (msgs_schemas/schemas/posture_result.schema.json) is in ``result_json`` and its
-``status`` says whether the posture is feasible (``solved``) or not (``infeasible``,
-``iteration_limit``, ``time_limit``, ``solver_error``). ``success`` False: the request was
+``status`` says whether the posture is feasible (``solved``) or not (``unreachable``,
+``infeasible``, ``not_found``, ``time_limit``, ``solver_error``; docs/contracts.md), and
+``message`` why not. ``success`` False: the request was
 refused; ``error_code`` is a stable code (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
 UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT, UNKNOWN_LINK,
 SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO, REQUEST_TOO_LARGE,

@@ -7,7 +7,8 @@ Contract of :meth:`PostureService.handle` (the fields of the SolvePosture respon
 
 * ``success`` is True iff the request was valid and the solver ran to a status: the posture
   result is in ``result_json`` and its ``status`` says whether the posture is feasible
-  (``solved``) or not (``infeasible``, ``iteration_limit``, ``time_limit``, ``solver_error``).
+  (``solved``) or not (``unreachable``, ``infeasible``, ``not_found``, ``time_limit``,
+  ``solver_error``), and its ``message`` why not.
   ``error_code`` is then empty.
 * ``success`` is False when the request was refused or the node failed: ``error_code`` is one of
   the codes of ``posture_generator.core.errors`` (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,

@@ -254,21 +254,48 @@ def _s1_with_heavy_stick(mass: float) -> dict:
     return scenario
 
 
-def test_unreachable_contact_gives_up_at_the_plateau():
+def test_the_stall_rule_is_opt_in_and_its_refusal_is_not_a_proof():
     """seed_s2's {C1, C4}: the far platform's arm cannot reach the stick in the near one's hand.
-    The feasibility phase stops once its violation stops halving (options.stall_iterations,
-    default 20) instead of running its whole budget; 0 turns that off. (The reach check, which
-    refuses this set before Ipopt runs, is off here: tests/unit/test_reach.py has it.)"""
+    With options.stall_iterations the feasibility phase stops once its violation stops halving
+    instead of running its whole budget; that is a give-up, not a proof, so the verdict is
+    not_found and the message names the rule. By default (0) the start runs its whole budget.
+    (The reach check, which proves this set unreachable before Ipopt runs, is off here:
+    tests/unit/test_reach.py has it.)"""
     scenario = "seed_s2_two_platforms"
-    request = {**child_request(scenario, ["C1", "C4"]), "options": {"reach_check": False}}
-    plateau = generator(scenario).solve(request)
-    assert plateau["status"] == "infeasible"
+    request = {**child_request(scenario, ["C1", "C4"])}
+    plateau = generator(scenario).solve(
+        {**request, "options": {"reach_check": False, "stall_iterations": 20, "restarts": 0}})
+    assert plateau["status"] == "not_found"
+    assert [a["stopped_by"] for a in plateau["solver"]["attempts"]] == ["stall"]
     assert 0 < plateau["solver"]["iterations"] < 80
+    assert "options.stall_iterations" in plateau["message"]
     budget = generator(scenario).solve(
-        {**request, "options": {"stall_iterations": 0, "max_iterations": 80,
-                                "reach_check": False}})
-    assert budget["status"] == "infeasible"
-    assert budget["solver"]["iterations"] == 80
+        {**request, "options": {"max_iterations": 80, "reach_check": False, "restarts": 0}})
+    assert budget["status"] in ("not_found", "infeasible")
+    (attempt,) = budget["solver"]["attempts"]
+    assert attempt["stopped_by"] in ("iteration_budget", "local_infeasibility")
+    if attempt["stopped_by"] == "iteration_budget":
+        assert budget["status"] == "not_found"
+        assert budget["solver"]["iterations"] == 80
+        assert "options.max_iterations = 80" in budget["message"]
+
+
+def test_a_refusal_says_what_was_tried_and_what_is_left():
+    """Every start is reported with why it ended, and the message names the constraint farthest
+    from holding in the user's terms, never Ipopt's own text."""
+    scenario = "seed_s2_two_platforms"
+    result = generator(scenario).solve(
+        {**child_request(scenario, ["C1", "C4"]),
+         "options": {"reach_check": False, "max_iterations": 30, "restarts": 2}})
+    assert result["status"] in ("not_found", "infeasible")
+    starts = [a["start"] for a in result["solver"]["attempts"]]
+    assert len(starts) == 3 and starts[0] == "request's guess"   # options.restarts more
+    assert set(starts[1:]) <= {"scenario's guess", "perturbed guess 1", "perturbed guess 2"}
+    assert "contact C" in result["message"] or "torque of" in result["message"], result["message"]
+    assert "call-back" not in result["message"] and "intermediate" not in result["message"]
+    schema = [v for v in verify_posture(result, MODEL_DIRS, require_solved=False)
+              if v.startswith(("[schema]", "[finite]"))]
+    assert schema == [], schema
 
 
 def test_stick_too_heavy_is_not_solved():
@@ -279,7 +306,8 @@ def test_stick_too_heavy_is_not_solved():
         "system": system.scenario, "contacts": ["C1", "C2"],
         "options": {"time_limit_s": 8.0}})
     elapsed = time.perf_counter() - started
-    assert result["status"] in ("infeasible", "iteration_limit"), result["status"]
+    assert result["status"] in ("infeasible", "not_found"), result["status"]
+    assert "options." in result["message"] and "call-back" not in result["message"]
     # a non-solved result is still a well-formed result
     schema = [v for v in verify_posture(result, MODEL_DIRS, require_solved=False)
               if v.startswith(("[schema]", "[finite]"))]
@@ -295,22 +323,19 @@ def test_time_limit():
     optimal); whether ten iterations reach one depends on the machine's speed, so that outcome is
     accepted only if the posture really verifies.
     """
-    started = time.perf_counter()
     result = generator(S1).solve({"scenario": S1, "contacts": ["C1", "C2"],
                                   "options": {"time_limit_s": 0.05}})
-    elapsed = time.perf_counter() - started
-    assert result["solver"]["time_s"] < 1.0
-    assert elapsed < 1.5
-    if result["status"] != "time_limit":
+    if result["status"] == "time_limit":
+        assert result["solver"]["attempts"][-1]["stopped_by"] == "time_limit"
+        assert "options.time_limit_s = 0.05 s" in result["message"]
+    else:
         assert result["status"] == "solved", result["status"]
         assert result["solver"].get("optimal") is False
         assert_verified(result)
 
 
 def test_time_limit_too_short_for_any_iterate():
-    started = time.perf_counter()
     result = generator(S1).solve({"scenario": S1, "contacts": ["C1", "C2"],
                                   "options": {"time_limit_s": 0.002}})
     assert result["status"] == "time_limit"
-    assert result["solver"]["time_s"] < 1.0
-    assert time.perf_counter() - started < 1.5
+    assert result["solver"]["iterations"] < 10

@@ -142,11 +142,11 @@ def test_platforms_moved_together_lift_the_verdict(library):
     assert ReachBounds(near_system).unreachable([near_system.contacts[c] for c in contacts]) is None
 
 
-def test_generator_reports_an_unreachable_set_infeasible_without_ipopt(library):
+def test_generator_reports_an_unreachable_set_without_ipopt(library):
     generator = PostureGenerator(system_of(library, "seed_s2_two_platforms"))
     result = generator.solve({"contacts": ["C1", "C4"]})
     validate(result, "posture_result")
-    assert result["status"] == "infeasible"
+    assert result["status"] == "unreachable"
     assert result["solver"]["iterations"] == 0
     assert "platform1/left_a1" in result["solver"]["unreachable"]
     assert result["contact_ids"] == ["C1", "C4"]
@@ -172,7 +172,7 @@ def test_planner_event_says_why_a_child_is_out_of_reach(library):
     for event in events:
         validate_json(event, "planner_event")
     far = [e for e in events if e["kind"] == "child_solved" and e["contacts"] == ["C1", "C4"]]
-    assert len(far) == 1 and far[0]["status"] == "infeasible"
+    assert len(far) == 1 and far[0]["status"] == "unreachable"
     assert "platform2/right_a1" in far[0]["reason"]
     assert all("reason" not in e for e in events
                if e["kind"] == "child_solved" and e["contacts"] != ["C1", "C4"])

@@ -214,7 +214,7 @@ def box_on_slab(post_offset=(0.25, 0.0, 0.02), location=(0.3, 0.1, 0.4)):
     goal = np.array([0.6, 0.0, 0.05])
     od = float(np.sum((p_box - goal) ** 2))
     return {
-        "status": "solved", "request_id": "t1", "scenario": "box_on_slab", "contact_ids": ["C1"],
+        "status": "solved", "message": "", "request_id": "t1", "scenario": "box_on_slab", "contact_ids": ["C1"],
         "gravity": G.tolist(),
         "entities": {
             "slab": {"kind": "environment", "model": "slab.urdf", "base": pose(p_b, R_b),
@@ -570,7 +570,7 @@ def arm_pressing(q=(0.4, -0.9), location=(0.05, -0.02, 0.7), force_scale=1.0, si
     d = point_segment_distance(post, p2, p2 + R2 @ np.array([0.3, 0, 0])) - 0.02 - 0.05
     torque_term = float(np.sum(tau ** 2))
     return {
-        "status": "solved", "request_id": "t3", "scenario": "arm_pressing", "contact_ids": ["P"],
+        "status": "solved", "message": "", "request_id": "t3", "scenario": "arm_pressing", "contact_ids": ["P"],
         "gravity": G.tolist(),
         "entities": {
             "arm": {"kind": "fixed_robot", "model": "arm.urdf", "base": pose(ARM_BASE_P, ARM_BASE_R),
@@ -681,7 +681,7 @@ def walker_standing(shoulder=0.6):
         return -2.0 * float(G @ (p_joint + R_trunk @ rot_y(s) @ np.array([0.2, 0, 0])))
     tau = (arm_potential(shoulder + h) - arm_potential(shoulder - h)) / (2 * h)
     return {
-        "status": "solved", "request_id": "t4", "scenario": "walker", "contact_ids": ["S"],
+        "status": "solved", "message": "", "request_id": "t4", "scenario": "walker", "contact_ids": ["S"],
         "gravity": G.tolist(),
         "entities": {
             "walker": {"kind": "floating_robot", "model": "walker.urdf",
@@ -734,7 +734,7 @@ def test_repo_stick_resting_on_floor():
     # (top face at z = 0 of the floor link). A = the stick's bottom half-face under each end.
     R_b, p_b = np.eye(3), np.zeros(3)
     result = {
-        "status": "solved", "request_id": "", "scenario": "stick_on_floor", "contact_ids": ["F"],
+        "status": "solved", "message": "", "request_id": "", "scenario": "stick_on_floor", "contact_ids": ["F"],
         "gravity": G.tolist(), "entities": {}, "contacts": [],
         "collision": {"margin": 0.01, "pairs": []},
         "objective": {"total": 0.0, "object_distance": 0.0, "torque": 0.0},

@@ -14,24 +14,30 @@ from .reach import ReachBounds
 from .result import build_result
 from .spatial import FLIP_X, pose_to_se3, rot_z
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
+from . import verdict
+from .verdict import Attempt
 
 DEFAULT_REGULARIZATION = 1e-3
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
-                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": None,
+                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": 0,
                    "reach_check": True}
 ACTIVATION_DISTANCE = 0.15
-# The feasibility phase gives up when its constraint violation has not halved within this many
-# iterations (options.stall_iterations): the violation of an unreachable contact plateaus from
-# the first tens of iterations. Tuned on quasi-Newton runs; exact Newton plateaus on its way to
-# feasible points too, so there the default is to use the whole budget.
-DEFAULT_STALL_ITERATIONS = {"limited-memory": 20, "exact": 0}
+# options.stall_iterations (off by default): the feasibility phase may give up when its
+# violation has not halved within this many iterations. It was on (20) until bench_verdicts
+# showed it refusing feasible postures that the same budget solves: 12 of 30 random guesses on
+# S2 {C2,C3}, a stick picked up from a table. Unreachable contact sets, whose plateau it was meant
+# to cut short, are now refused by the reach bounds before Ipopt runs.
 MAX_COLLISION_ROUNDS = 4
+# Perturbed starts (options.restarts beyond the scenario's guess): each actuated joint of the
+# request's guess moved uniformly within this fraction of its range, from a fixed seed per start
+# so that a request always gets the same answer.
+PERTURBATION = 0.25
 
 IPOPT_SOLVED = (0, 1)
 IPOPT_INFEASIBLE = (2, 3, 4, -2)
 IPOPT_ITERATIONS = (-1,)
 IPOPT_TIME = (-4, -5)
-IPOPT_USER_STOP = 5  # our intermediate callback stops at the wall-clock deadline
+IPOPT_USER_STOP = 5  # our intermediate callback stops at the CPU-time deadline
 
 
 class _Problem:
@@ -41,9 +47,7 @@ class _Problem:
         self.contacts, self.fixed, self.goal = contacts, fixed, goal
         self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
         self.max_iterations = int(options["max_iterations"])
-        stall = options["stall_iterations"]
-        self.stall_iterations = int(DEFAULT_STALL_ITERATIONS[options["hessian"]] if stall is None
-                                    else stall)
+        self.stall_iterations = int(options["stall_iterations"] or 0)
 
 
 class _Phase:
@@ -54,6 +58,8 @@ class _Phase:
         self.status, self.converged, self.feasible = "solver_error", False, False
         self.iterations, self.violation = 0, float("inf")
         self.info = {"status": -199, "status_msg": b"not run"}
+        self.stopped_by = verdict.IPOPT_ERROR   # why it ended without a valid point
+        self.attempts = []                      # the feasibility phase's starts (Attempt)
 
 
 class PostureGenerator:
@@ -78,7 +84,9 @@ class PostureGenerator:
         weights = {**system.scenario.get("weights", {}), **request.get("weights", {})}
 
         started = time.perf_counter()
-        deadline = started + float(options["time_limit_s"])
+        # The time limit counts this thread's CPU time: a loaded or paused machine slows a solve
+        # down but does not change its verdict.
+        deadline = time.thread_time() + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
         unreachable = self._reach.unreachable(contacts) if options["reach_check"] else None
@@ -92,12 +100,23 @@ class PostureGenerator:
                   "ipopt_message": _text(final.info["status_msg"]),
                   "optimal": bool(final.status == "solved" and final.converged),
                   "collision_pairs_checked": len(candidates),
-                  "collision_pairs_constrained": len(final.active)}
+                  "collision_pairs_constrained": len(final.active),
+                  "attempts": [a.as_dict() for a in final.attempts]}
         if unreachable:
             solver["unreachable"] = unreachable
         result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+        result["message"] = self._message(final, options, unreachable)
         result["solver"]["time_s"] = time.perf_counter() - started   # the whole call, result included
         return result
+
+    @staticmethod
+    def _message(final, options, unreachable):
+        if final.status == verdict.SOLVED:
+            return ""
+        if unreachable:
+            return verdict.unreachable_message(unreachable)
+        return verdict.message(final.status, final.attempts, options,
+                               verdict.worst_violation(final.nlp, final.x), MAX_COLLISION_ROUNDS)
 
     def _solve_phases(self, problem, q_ref, weights):
         """Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
@@ -115,6 +134,7 @@ class PostureGenerator:
                                    phase1.active, weights, keep_best=True)
         final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
         final.iterations += phase1.iterations
+        final.attempts = phase1.attempts
         return final
 
     def _unreachable(self, problem, q_ref, weights):
@@ -124,34 +144,53 @@ class PostureGenerator:
         outcome = _Phase()
         outcome.nlp = PostureNLP(self.system, problem.contacts, q, problem.fixed, problem.goal,
                                  weights, active, problem.margin)
-        outcome.x, outcome.active, outcome.status = x, active, "infeasible"
+        outcome.x, outcome.active, outcome.status = x, active, verdict.UNREACHABLE
         outcome.info = {"status": -199, "status_msg": b"not run: the contacts are out of reach"}
         outcome.violation = outcome.nlp.max_violation(x)
         return outcome
 
     def _find_feasible(self, problem, q_ref, weights, restarts):
-        """Phase 1 from the request's guess, then (multi-start) from the scenario's."""
-        phase = None
-        for start in self._starts(q_ref, restarts):
+        """Phase 1 from each start in turn until one reaches a valid point; the verdict comes
+        from why each start ended (verdict.py)."""
+        phase, attempts = None, []
+        for label, start in self._starts(q_ref, restarts):
             attempt = self._solve_phase(problem, *self._starting_point(
                 start, problem.contacts, problem.fixed, problem.candidates, problem.margin),
                 weights, first_feasible=True)
             if phase is not None:
                 attempt.iterations += phase.iterations
             phase = attempt
-            if attempt.status in ("solved", "time_limit"):
+            attempts.append(Attempt(label, verdict.FEASIBLE if attempt.feasible
+                                    else attempt.stopped_by, attempt.iterations
+                                    - sum(a.iterations for a in attempts), attempt.violation,
+                                    int(attempt.info["status"])))
+            if attempt.feasible or attempt.stopped_by == verdict.TIME:
                 break
-        if phase.status == "iteration_limit":
-            # A local solver never proves infeasibility; a whole iteration budget without one
-            # point that satisfies every constraint is our verdict that none is within reach.
-            phase.status = "infeasible"
+        phase.attempts = attempts
+        phase.status = verdict.status_of(attempts)
         return phase
 
     def _starts(self, q_ref, restarts):
-        """The requested initial guess, then (multi-start) the scenario's own initial guess."""
-        yield q_ref
+        """(label, configuration): the request's guess, then the scenario's own guess, then the
+        request's guess perturbed, until `restarts` further starts have been given."""
+        yield "request's guess", q_ref
+        given = 0
         if restarts > 0 and not np.allclose(q_ref, self.system.q_default):
-            yield self.system.q_default
+            given += 1
+            yield "scenario's guess", self.system.q_default
+        for k in range(restarts - given):
+            yield f"perturbed guess {k + 1}", self._perturbed(q_ref, seed=k + 1)
+
+    def _perturbed(self, q, seed):
+        model, system = self.system.model, self.system
+        rng = np.random.default_rng(seed)
+        q = q.copy()
+        for entity in system.entities.values():
+            for _, joint_id in entity.actuated_joints:
+                idx = model.joints[joint_id].idx_q
+                low, high = model.lowerPositionLimit[idx], model.upperPositionLimit[idx]
+                q[idx] += PERTURBATION * (high - low) * rng.uniform(-1.0, 1.0)
+        return clip_to_limits(model, q)
 
     def _starting_point(self, q, contacts, fixed, candidates, margin):
         q = self._seat_free_entities(q, contacts, fixed)
@@ -169,9 +208,9 @@ class PostureGenerator:
             nlp.keep_best = keep_best or first_feasible
             nlp.stop_when_feasible = first_feasible
             nlp.stall_window = problem.stall_iterations if first_feasible else None
-            remaining = problem.deadline - time.perf_counter()
+            remaining = problem.deadline - time.thread_time()
             if remaining <= 0:
-                outcome.status = "time_limit"
+                outcome.status, outcome.stopped_by = "time_limit", verdict.TIME
                 if outcome.nlp is None:  # out of time before the first run: report the start
                     outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
@@ -187,8 +226,9 @@ class PostureGenerator:
             violation = nlp.max_violation(x)  # evaluates at x before distances are looked at
             feasible = violation <= FEASIBILITY_TOLERANCE
             outcome.status = "solved" if feasible else _status_of(info["status"])
-            if nlp.stalled and not feasible:
-                outcome.status = "iteration_limit"   # no progress towards feasibility
+            if not feasible:
+                outcome.stopped_by = verdict.stop_reason(
+                    int(info["status"]), nlp.stalled, time.thread_time() >= problem.deadline)
             if outcome.status == "solved" and not feasible:
                 outcome.status = "infeasible"
             if not feasible and keep_best and round_index > 0 and not restarted:
@@ -208,6 +248,7 @@ class PostureGenerator:
             x = _recentre(nlp, x)
             q_ref = nlp.kin.q
             outcome.status = "infeasible"  # unless the next round clears them
+            outcome.stopped_by = verdict.COLLISION_ROUNDS
         if outcome.nlp is not None:
             outcome.violation = outcome.nlp.max_violation(outcome.x)
         outcome.feasible = outcome.status == "solved"
@@ -337,8 +378,10 @@ class PostureGenerator:
         else:
             problem.add_option("hessian_approximation", "exact")
         problem.add_option("max_iter", int(max_iterations))
-        problem.add_option("max_cpu_time", float(time_limit))
-        nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
+        # Our intermediate callback enforces the limit on this thread's CPU time; Ipopt's own
+        # (CPU time of the whole process, other threads included) is only a backstop.
+        problem.add_option("max_cpu_time", 2.0 * float(time_limit) + 1.0)
+        nlp.deadline = time.thread_time() + time_limit  # CPU time, checked every iteration
         problem.add_option("tol", float(options["tolerance"]))
         problem.add_option("constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
         # Quasi-Newton steps rarely drive the dual infeasibility below ~1e-3 on these problems;

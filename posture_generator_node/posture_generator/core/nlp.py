@@ -235,7 +235,7 @@ class PostureNLP:
         if self.stall_window and self._stalling(inf_pr):
             self.stalled = True
             return False
-        return time.perf_counter() < self.deadline
+        return time.thread_time() < self.deadline   # the solving thread's CPU time
 
     def _stalling(self, violation):
         """True when the best violation of the last stall_window iterations is not half the best
