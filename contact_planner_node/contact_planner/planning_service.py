@@ -58,14 +58,13 @@ from posture_generator.service_core import parse_json_request
 
 from .core import search
 from .core.postures import invalid_reason
-from .core.problem import PlanningProblem, ProblemError
+from .core.run import empty_statistics
+from .core.problem import DEFAULT_RETRY_OPTIONS, PlanningProblem, ProblemError
 
 DEFAULT_MAX_REQUEST_BYTES = 4_000_000
 DEFAULT_TIME_LIMIT_S = 300.0
 MAX_REQUEST_ID = 150  # posture request ids are "<request_id>/<n>", at most 200 characters
 INTERNAL_ERROR_STATUS = "internal_error"
-STATISTICS_KEYS = ("nodes_expanded", "postures_solved", "feasible", "infeasible", "backtracks",
-                   "wall_time_s", "peak_stored_nodes", "solver_calls")
 
 REQUEST_ID_IN_USE = "REQUEST_ID_IN_USE"  # a plan with this request_id is running or queued
 BUSY = "BUSY"  # the plan queue is full
@@ -151,6 +150,15 @@ class PlanningService:
         problem["budgets"], notes = self._budgets(request.get("budgets") or {})
         problem["options"], more = self._solver_options(request.get("solver_options") or {})
         notes += more
+        if "retry_options" in request and request["retry_options"] is None:
+            problem["retry_options"] = None
+        else:
+            asked = request.get("retry_options") or {}
+            problem["retry_options"], more = self._solver_options(
+                {**DEFAULT_RETRY_OPTIONS, **asked}, "retry_options")
+            notes += more if "time_limit_s" in asked else []   # the default's cap is no news
+        problem["initial_locations"] = self._initial_locations(request, scenario,
+                                                               problem["initial_posture"])
         for key in ("strategy", "n_min", "final_match"):
             if key in request:
                 problem[key] = request[key]
@@ -180,7 +188,21 @@ class PlanningService:
                 notes.append(f"budgets/{key} {value:g} clamped to {param} = {cap:g}")
         return budgets, notes
 
-    def _solver_options(self, asked: dict):
+    @staticmethod
+    def _initial_locations(request, scenario, initial_posture) -> dict:
+        """Where the initial posture's contacts are: the scenario's initial_locations of the
+        contacts in the initial posture, overridden by the request's (which must be in it)."""
+        locations = {cid: loc for cid, loc in (scenario.get("initial_locations") or {}).items()
+                     if cid in initial_posture}
+        for cid, loc in (request.get("initial_locations") or {}).items():
+            if cid not in initial_posture:
+                raise RequestError(errors.UNKNOWN_CONTACT, f"initial_locations/{cid}",
+                                   f"contact {cid!r} is not in the initial posture "
+                                   f"{sorted(initial_posture)}")
+            locations[cid] = loc
+        return locations
+
+    def _solver_options(self, asked: dict, field_name: str = "solver_options"):
         """The posture requests' options, their time limit capped at max_solve_time_s (it is
         always sent, so that every generator applies the same one)."""
         options, notes = dict(asked), []
@@ -190,7 +212,7 @@ class PlanningService:
             options["time_limit_s"] = min(float(DEFAULT_OPTIONS["time_limit_s"]), cap)
         elif value > cap:
             options["time_limit_s"] = cap
-            notes.append(f"solver_options/time_limit_s {value:g} clamped to "
+            notes.append(f"{field_name}/time_limit_s {value:g} clamped to "
                          f"max_solve_time_s = {cap:g}")
         return options, notes
 
@@ -224,7 +246,7 @@ class PlanningService:
         except Exception as exc:
             _log.error("planner failure:\n%s", traceback.format_exc())
             wall = time.monotonic() - started
-            statistics = {key: 0 for key in STATISTICS_KEYS}
+            statistics = empty_statistics()
             statistics["wall_time_s"] = wall
             message = f"internal error: {type(exc).__name__}: {exc}"
             if events is not None:
@@ -367,7 +389,7 @@ class PlanQueue:
             _log.error("plan %s failed:\n%s", job.request_id, traceback.format_exc())
             plan = {"status": INTERNAL_ERROR_STATUS, "strategy": job.problem.strategy,
                     "request_id": job.request_id, "postures": [],
-                    "statistics": {key: 0 for key in STATISTICS_KEYS},
+                    "statistics": empty_statistics(),
                     "message": f"internal error: {type(exc).__name__}: {exc}"}
         job.state = "done"
         if job.on_done is not None:

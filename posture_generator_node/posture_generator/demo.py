@@ -96,10 +96,10 @@ def fmt_event(event) -> str | None:
         if event.get("transition"):
             sign = "+" if event["transition"] == "transfer" else "-"
             change = f" {event['transition']} ({sign}{event['changed_contact']})"
-        status = event["status"]
+        status = event["status"] + (" (retry)" if event.get("retry") else "")
         metric = (f" metric {event['metric']:.4g}" if event.get("metric") is not None else "")
-        reason = f" out of reach: {event['reason']}" if event.get("reason") else ""
-        return (f"{t}   {status:<10} {fmt_posture(event['contacts']):<10}{change}{metric} "
+        reason = f" {event['message']}" if event.get("message") else ""
+        return (f"{t}   {status:<11} {fmt_posture(event['contacts']):<10}{change}{metric} "
                 f"({event['solve_time_s']:.2f} s){reason}")
     if kind == "node_expanded":
         return (f"{t} expand {fmt_posture(event['contacts'])} (depth {event['depth']}, "
@@ -153,10 +153,13 @@ def plan_table(plan) -> str:
 def statistics_text(plan) -> str:
     s = plan["statistics"]
     rate = s["postures_solved"] / s["wall_time_s"] if s["wall_time_s"] > 0 else float("nan")
+    refused = ", ".join(f"{n} {status}" for status, n in s["refused"].items() if n)
+    retried = (f", {s['retried']} retried ({s['retried_solved']} then solved)"
+               if s["retried"] else "")
     return (f"{s['nodes_expanded']} nodes expanded, {s['postures_solved']} postures solved "
-            f"({s['feasible']} feasible, {s['infeasible']} infeasible, {rate:.1f}/s), "
-            f"{s['backtracks']} backtracks, peak {s['peak_stored_nodes']} stored nodes, "
-            f"{s['wall_time_s']:.2f} s")
+            f"({s['feasible']} feasible, {s['infeasible']} refused{': ' + refused if refused else ''}"
+            f"{retried}, {rate:.1f}/s), {s['backtracks']} backtracks, "
+            f"peak {s['peak_stored_nodes']} stored nodes, {s['wall_time_s']:.2f} s")
 
 
 # --------------------------------------------------------------------------------------------

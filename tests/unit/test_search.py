@@ -68,7 +68,7 @@ class FakeSolver:
                      "points": []} for cid in ids]
         x, tau = spec if spec is not None else (9.0, 0.0)
         return {
-            "status": "solved" if spec is not None else "infeasible",
+            "status": "solved" if spec is not None else "unreachable",  # a proof: no retry
             "request_id": request.get("request_id", ""), "scenario": "fake",
             "contact_ids": ids, "gravity": [0.0, 0.0, -9.81],
             "entities": {
@@ -125,9 +125,11 @@ def check_plan_shape(out, problem, solver):
     assert out["strategy"] == problem.strategy and out["request_id"] == problem.request_id
     assert set(out["statistics"]) == {"nodes_expanded", "postures_solved", "feasible",
                                       "infeasible", "backtracks", "wall_time_s",
-                                      "peak_stored_nodes", "solver_calls"}
+                                      "peak_stored_nodes", "solver_calls", "refused", "retried",
+                                      "retried_solved"}
     st_ = out["statistics"]
     assert st_["postures_solved"] == len(solver.requests) == st_["feasible"] + st_["infeasible"]
+    assert st_["infeasible"] == sum(st_["refused"].values())
     assert st_["solver_calls"] == len(solver.calls)
     assert st_["peak_stored_nodes"] <= st_["postures_solved"] + 1
     assert isinstance(out["message"], str) and out["message"]
@@ -609,7 +611,7 @@ def test_non_solved_statuses_and_malformed_results_are_infeasible():
         def _solve(self, request):
             r = super()._solve(request)
             if request["contacts"] == ["C1", "C3"]:
-                r["status"] = "iteration_limit"
+                r["status"] = "not_found"
             if request["contacts"] == ["C1", "C4"]:
                 del r["entities"][OBJ]  # "solved" but unusable: no object pose
             return r
@@ -622,8 +624,128 @@ def test_non_solved_statuses_and_malformed_results_are_infeasible():
     assert seq(out)[1] == ("C1", "C2")
     statuses = {tuple(e["contacts"]): e["status"] for e in events if e["kind"] == "child_solved"
                 and e["parent"] == ["C1"]}
-    assert statuses[("C1", "C3")] == "iteration_limit"
+    assert statuses[("C1", "C3")] == "not_found"
     assert statuses[("C1", "C4")] == "invalid_result"
+
+
+# ---------------------------------------------------------------------------- retries
+class Stubborn(FakeSolver):
+    """The table's postures in ``hard`` come back ``status`` (not solved, no proof) unless the
+    request carries the retry budget (max_iterations >= 600), as a local solver's false
+    negatives do; ``never`` ones stay refused even then."""
+
+    def __init__(self, table, hard=(), never=(), status="not_found"):
+        super().__init__(table)
+        self.hard = {P(k) for k in hard}
+        self.never = {P(k) for k in never}
+        self.status = status
+
+    def _solve(self, request):
+        r = super()._solve(request)
+        ids = P(request["contacts"])
+        thorough = request.get("options", {}).get("max_iterations", 0) >= 600
+        if ids in self.never or (ids in self.hard and not thorough):
+            r["status"] = self.status
+            r["message"] = f"no valid posture found ({self.status} in the fake)"
+        return r
+
+
+def retries(events):
+    return [e for e in events if e["kind"] == "child_solved" and e.get("retry")]
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+@pytest.mark.parametrize("status", ["not_found", "infeasible", "time_limit", "solver_error"])
+def test_a_child_refused_without_proof_is_retried_before_no_plan(strategy, status):
+    """S2's chain, its one hand-over {C2, C3} a false negative at the default budget: without
+    the retry the plan would end no_plan; with it, the search goes on from the retried child."""
+    problem = make_problem(arm_contacts(4), ["C1"], ["C4"], strategy)
+    solver = Stubborn(S2, hard=[("C2", "C3")], status=status)
+    events = []
+    out = plan(problem, solver, events.append)
+    assert out["status"] == "goal_reached"
+    assert seq(out) == [("C1",), ("C1", "C2"), ("C2",), ("C2", "C3"), ("C3",), ("C3", "C4"),
+                        ("C4",)]
+    (retry,) = retries(events)
+    assert retry["contacts"] == ["C2", "C3"] and retry["status"] == "solved"
+    first = [e for e in events if e["kind"] == "child_solved" and e["contacts"] == ["C2", "C3"]]
+    assert first[0]["status"] == status and "message" in first[0]
+    again = [r for r in solver.requests if r["contacts"] == ["C2", "C3"]][-1]
+    assert again["options"]["max_iterations"] == 600 and again["options"]["restarts"] == 3
+    assert again["fixed_locations"] == {  # the memory constraint holds for the retry too
+        "C2": next(c["location"] for c in out["postures"][2]["result"]["contacts"])}
+    st_ = out["statistics"]
+    assert st_["retried"] == 1 and st_["retried_solved"] == 1
+    assert st_["refused"][status if status != "solver_error" else "other"] >= 1
+    check_plan_shape(out, problem, solver)
+    check_events(events, out, problem)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_no_plan_only_after_every_unproven_refusal_failed_its_retry(strategy):
+    problem = make_problem(arm_contacts(4), ["C1"], ["C4"], strategy)
+    solver = Stubborn(S2, never=[("C2", "C3")])
+    events = []
+    out = plan(problem, solver, events.append)
+    assert out["status"] == "no_plan"
+    assert [e["contacts"] for e in retries(events)] == [["C2", "C3"]]
+    assert "1 of 1 not found again when retried" in out["message"]
+    assert "proven unreachable" in out["message"]   # {C1, C3}, {C1, C4}, ... in the fake
+    assert out["statistics"]["retried"] == 1 and out["statistics"]["retried_solved"] == 0
+    check_plan_shape(out, problem, solver)
+    check_events(events, out, problem)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_no_retry_when_a_plan_is_found_or_retries_are_off(strategy):
+    # a goal reached by another route: the refused child is never solved again
+    solver = Stubborn(S3, hard=[("C1", "C2")])
+    out = plan(make_problem(arm_contacts(4), ["C1"], ["C4"], strategy), solver)
+    assert out["status"] == "goal_reached" and out["statistics"]["retried"] == 0
+    # retry_options None: the false negative ends the plan, and the message says why
+    problem = make_problem(arm_contacts(4), ["C1"], ["C4"], strategy, retry_options=None)
+    out = plan(problem, Stubborn(S2, hard=[("C2", "C3")]))
+    assert out["status"] == "no_plan" and out["statistics"]["retried"] == 0
+    assert "not retried (retry_options is off)" in out["message"]
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_an_initial_posture_refused_without_proof_is_retried(strategy):
+    problem = make_problem(arm_contacts(2), ["C1"], ["C2"], strategy)
+    solver = Stubborn(S1, hard=[("C1",)])
+    events = []
+    out = plan(problem, solver, events.append)
+    assert out["status"] == "goal_reached"
+    assert [e["contacts"] for e in retries(events)] == [["C1"]]
+    # refused again: initial_infeasible, with the generator's own sentence in the message
+    out = plan(problem, Stubborn(S1, never=[("C1",)]))
+    assert out["status"] == "initial_infeasible"
+    assert "not_found in the fake" in out["message"]
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_a_plan_cut_by_its_time_budget_is_budget_exhausted_not_no_plan(strategy):
+    """The generator answers time_limit to children the plan's remaining time cut short; the
+    plan must not call them infeasible: when its time is up it says budget_exhausted."""
+    ticks = itertools.count()
+    clock = lambda: float(next(ticks))  # noqa: E731  every reading advances 1 s
+    problem = make_problem(arm_contacts(4), ["C1"], ["C4"], strategy,
+                           budgets=Budgets(time_limit_s=12.0))
+    solver = Stubborn(S2, never=[("C2", "C3")], status="time_limit")
+    events = []
+    out = plan(problem, solver, events.append, clock=clock)
+    assert out["status"] == "budget_exhausted", out["message"]
+    assert [e["which"] for e in events if e["kind"] == "budget_exhausted"] == ["time"]
+
+
+def test_initial_locations_fix_the_first_posture_where_the_task_puts_it():
+    where = {"x": 0.1, "y": -0.2, "theta": 0.3}
+    problem = make_problem(arm_contacts(2), ["C1"], ["C2"], initial_locations={"C1": where})
+    out, solver, _ = run_plan(problem, S1)
+    assert out["status"] == "goal_reached"
+    assert solver.requests[0]["fixed_locations"] == {"C1": where}
+    with pytest.raises(ProblemError, match="initial_locations.C2"):
+        make_problem(arm_contacts(2), ["C1"], ["C2"], initial_locations={"C2": where}).validate()
 
 
 def test_bad_problems_are_rejected_before_any_event():

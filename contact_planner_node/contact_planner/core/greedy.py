@@ -9,6 +9,11 @@ solved again, from another parent); visited postures are never entered again.
 
 Goal test: on the root, then on each solved child as soon as its batch returns (among goal
 children the best metric wins) -- the search stops there instead of descending elsewhere first.
+
+Children refused without a proof (run.py) are solved again, with the problem's retry options,
+once every level is exhausted and before the search answers no_plan; the unvisited ones that
+come back feasible become levels again (the deepest parent's on top, as the search would have
+taken them) and the search goes on from there.
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ def search_greedy(run: SearchRun, root: Node) -> None:
         # choose the next node: best remaining child of the deepest level that has one
         while True:
             if not stack:
+                stack = _revive(run, visited)
+            if not stack:
                 run.no_plan(f"every reachable posture was explored ({len(visited)} visited)")
             level = stack[-1]
             nxt = None
@@ -71,3 +78,17 @@ def search_greedy(run: SearchRun, root: Node) -> None:
                 run.stats["backtracks"] += 1
                 run.emit("backtrack", **{"from": level.node.contacts,
                                          "to": stack[-1].node.contacts})
+
+
+def _revive(run: SearchRun, visited: set) -> list:
+    """Levels of the refused children that feasible retries bring back (empty: none)."""
+    revived = run.retry_refused(lambda parent, child: child in visited)
+    by_parent: dict = {}
+    for parent, ev in revived:
+        by_parent.setdefault(parent.id, (parent, []))[1].append(run.add_node(ev, parent))
+    goals = sorted((n for _, nodes in by_parent.values() for n in nodes if run.is_goal(n)),
+                   key=_order)
+    if goals:
+        run.reached(goals[0])
+    levels = sorted(by_parent.values(), key=lambda item: (item[0].depth, item[0].id))
+    return [_Level(parent, deque(sorted(nodes, key=_order))) for parent, nodes in levels]

@@ -12,6 +12,11 @@ from .postures import Posture, invalid_reason
 GREEDY = "greedy"
 OPTIMAL = "optimal"
 STRATEGIES = (GREEDY, OPTIMAL)
+# The options (over solver_options) with which a child refused without a proof is solved once
+# more before the search answers no_plan: 4x the feasibility budget and three more starts. The
+# false negatives bench_verdicts found needed 110 to 250 iterations from their own start.
+DEFAULT_RETRY_OPTIONS = {"max_iterations": 600, "restarts": 3, "stall_iterations": 0,
+                         "time_limit_s": 30.0}
 
 
 class ProblemError(ValueError):
@@ -50,6 +55,10 @@ class PlanningProblem:
     budgets: Budgets = field(default_factory=Budgets)
     solver_options: dict = field(default_factory=dict)
     request_id: str = ""
+    # solve options for the retry of a child refused without a proof; None: no retries
+    retry_options: Optional[dict] = field(default_factory=lambda: dict(DEFAULT_RETRY_OPTIONS))
+    # where the initial posture's contacts are: {contact id: {"x", "y", "theta"}} (others free)
+    initial_locations: dict = field(default_factory=dict)
     # "superset" (the goal test of our spec: the posture contains the final contacts and the
     # object is within tolerance of its goal) or "exact" (the thesis's sigma_n == sigma_final)
     final_match: str = SUPERSET
@@ -109,6 +118,17 @@ class PlanningProblem:
                 raise ProblemError("goal.tolerance", "must be a finite number >= 0")
         if not isinstance(self.solver_options, dict):
             raise ProblemError("options", "must be an object")
+        if self.retry_options is not None and not isinstance(self.retry_options, dict):
+            raise ProblemError("retry_options", "must be an object or null")
+        for cid, location in self.initial_locations.items():
+            if cid not in self.initial_posture:
+                raise ProblemError(f"initial_locations.{cid}",
+                                   "not a contact of the initial posture")
+            if not isinstance(location, Mapping) or not all(
+                    isinstance(location.get(k), (int, float)) and math.isfinite(location[k])
+                    for k in ("x", "y", "theta")):
+                raise ProblemError(f"initial_locations.{cid}",
+                                   "must be {x, y, theta} with finite numbers")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -118,7 +138,8 @@ class PlanningProblem:
         Keys: scenario | system, contacts ({id: [a, b]} or {id: {"surfaces": [a, b]}}),
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
         weights {object_distance, torque}, strategy, n_min, final_match,
-        budgets {max_nodes, max_postures, time_limit_s}, options, request_id.
+        budgets {max_nodes, max_postures, time_limit_s}, options, retry_options (absent: the
+        defaults, null: no retries), initial_locations, request_id.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -180,7 +201,21 @@ class PlanningProblem:
                       scenario=d.get("scenario"), system=system, goal=goal, weights=weights,
                       strategy=d.get("strategy", GREEDY), n_min=d.get("n_min", 1),
                       budgets=budgets, solver_options=dict(d.get("options") or {}),
+                      retry_options=(dict(DEFAULT_RETRY_OPTIONS) if "retry_options" not in d
+                                     else d["retry_options"]),
+                      initial_locations=_initial_locations(d, base, pick("initial_posture")),
                       request_id=str(d.get("request_id", "")),
                       final_match=d.get("final_match", SUPERSET))
         problem.validate()
         return problem
+
+
+def _initial_locations(d: Mapping, base: Mapping, initial_posture) -> dict:
+    """The request's initial_locations, else the inline system's for the contacts of the initial
+    posture (a scenario's may name contacts that another initial posture leaves out)."""
+    if d.get("initial_locations") is not None:
+        return dict(d["initial_locations"])
+    given = base.get("initial_locations") or {}
+    if not isinstance(given, Mapping):
+        raise ProblemError("initial_locations", "must map contact ids to {x, y, theta}")
+    return {cid: loc for cid, loc in given.items() if cid in set(initial_posture)}

@@ -1,6 +1,7 @@
 """Posture requests built by the planner (formats in docs/contracts.md).
 
-Root: the initial posture, no fixed locations, no initial guess (the scenario's guess is used).
+Root: the initial posture, the problem's initial locations (if any) fixed, no initial guess (the
+scenario's guess is used).
 Child of a solved parent:
   * ``fixed_locations``: the parent's location ``(x, y, theta)`` of every contact kept from parent
     to child -- the memory constraint the thesis lacked (its grasps slid between postures);
@@ -83,9 +84,13 @@ def build_request(*, scenario: Optional[str], system: Optional[dict], contacts: 
     return request
 
 
-def build_root_request(*, scenario, system, contacts, goal, weights, options, request_id) -> dict:
+def build_root_request(*, scenario, system, contacts, goal, weights, options, request_id,
+                       fixed_locations: Optional[dict] = None) -> dict:
+    """The initial posture; ``fixed_locations``: where its contacts are (the problem's
+    initial_locations, e.g. where an object lies on a table), the others are free."""
     return build_request(scenario=scenario, system=system, contacts=contacts, goal=goal,
-                         weights=weights, options=options, request_id=request_id)
+                         weights=weights, options=options, request_id=request_id,
+                         fixed_locations=fixed_locations)
 
 
 def build_child_request(*, scenario, system, parent_posture: Iterable[str], parent_result: dict,

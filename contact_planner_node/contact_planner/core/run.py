@@ -15,7 +15,8 @@ from .metric import MetricError, is_goal, metric
 from .postures import Adjacent, Posture, adjacent_postures, posture_key
 from .problem import PlanningProblem
 from .requests import build_child_request, build_root_request
-from .solver_interface import Cancelled, PostureSolver, SolverUnavailable, is_feasible
+from .solver_interface import (PROVEN, RETRYABLE, Cancelled, PostureSolver, SolverUnavailable,
+                               is_feasible)
 from .tree import Node, NodeStore
 
 # plan statuses
@@ -29,6 +30,15 @@ PLAN_STATUSES = (GOAL_REACHED, NO_PLAN, BUDGET_EXHAUSTED, CANCELLED, INITIAL_INF
                  SOLVER_ERROR)
 
 INVALID_RESULT = "invalid_result"  # child_solved status of a "solved" result the metric can't use
+
+
+def empty_statistics() -> dict:
+    """A plan's statistics before anything was done (plan.schema.json's statistics)."""
+    return {"nodes_expanded": 0, "postures_solved": 0, "feasible": 0, "infeasible": 0,
+            "backtracks": 0, "wall_time_s": 0.0, "peak_stored_nodes": 0, "solver_calls": 0,
+            "refused": {"unreachable": 0, "infeasible": 0, "not_found": 0, "time_limit": 0,
+                        "other": 0},
+            "retried": 0, "retried_solved": 0}
 
 
 class Stop(Exception):
@@ -52,6 +62,16 @@ class Evaluated:
     metric: Optional[float]
 
 
+@dataclass
+class Refused:
+    """A child refused without a proof, kept (with its parent) to be solved again before the
+    search answers no_plan."""
+
+    parent: Node
+    adjacent: Adjacent
+    status: str
+
+
 class SearchRun:
     def __init__(self, problem: PlanningProblem, solver: PostureSolver,
                  events: Optional[Callable[[dict], None]] = None,
@@ -66,9 +86,10 @@ class SearchRun:
         self._seq = 0
         self.store = NodeStore()
         self.best: Optional[Node] = None  # best partial node (lowest metric), pinned
-        self.stats = {"nodes_expanded": 0, "postures_solved": 0, "feasible": 0,
-                      "infeasible": 0, "backtracks": 0, "wall_time_s": 0.0,
-                      "peak_stored_nodes": 0, "solver_calls": 0}
+        self.stats = empty_statistics()
+        self.refused: list[Refused] = []      # unproven refusals not yet retried
+        self.failed_retries = 0               # refused again after their retry
+        self.not_retried = 0                  # unproven refusals while retry_options is off
 
     # ------------------------------------------------------------------ events / time
     def elapsed(self) -> float:
@@ -85,7 +106,9 @@ class SearchRun:
     def statistics(self) -> dict:
         self.stats["wall_time_s"] = self.elapsed()
         self.stats["peak_stored_nodes"] = self.store.peak
-        return dict(self.stats)
+        stats = dict(self.stats)
+        stats["refused"] = dict(self.stats["refused"])
+        return stats
 
     # ------------------------------------------------------------------ budgets
     def _stop_budget(self, which: str, detail: str):
@@ -112,8 +135,10 @@ class SearchRun:
             self._stop_budget("postures", f"{limit_p} solves, "
                               f"{self.stats['postures_solved']} done, next batch {n_requests}")
 
-    def _options(self) -> dict:
+    def _options(self, retry: bool = False) -> dict:
         options = dict(self.problem.solver_options)
+        if retry:
+            options.update(self.problem.retry_options or {})
         limit_t = self.problem.budgets.time_limit_s
         if limit_t is not None:
             remaining = max(limit_t - self.elapsed(), 1e-3)
@@ -143,7 +168,8 @@ class SearchRun:
         self.stats["postures_solved"] += len(requests)
         return results
 
-    def _evaluate(self, adjacent: Adjacent, result, parent: Optional[Node], batch_time: float):
+    def _evaluate(self, adjacent: Adjacent, result, parent: Optional[Node], batch_time: float,
+                  retry: bool = False):
         p = self.problem
         status = result.get("status") if isinstance(result, dict) else None
         feasible, value = is_feasible(result), None
@@ -153,39 +179,55 @@ class SearchRun:
             except (MetricError, KeyError, TypeError, ValueError):
                 feasible, status = False, INVALID_RESULT
         self.stats["feasible" if feasible else "infeasible"] += 1
+        if not feasible:
+            kind = status if status in self.stats["refused"] else "other"
+            self.stats["refused"][kind] += 1
         solve_time = batch_time
         try:
             solve_time = float(result["solver"]["time_s"])
         except (KeyError, TypeError, ValueError):
             pass
         reason = _unreachable(result)
+        refusal = "" if feasible or not isinstance(result, dict) else result.get("message")
         self.emit("child_solved", contacts=list(posture_key(adjacent.child)),
                   parent=None if parent is None else parent.contacts,
                   transition=adjacent.transition, changed_contact=adjacent.contact_id,
                   status=status if status is not None else "missing",
-                  metric=value, solve_time_s=solve_time, **({"reason": reason} if reason else {}))
+                  metric=value, solve_time_s=solve_time, **({"reason": reason} if reason else {}),
+                  **({"retry": True} if retry else {}),
+                  **({"message": refusal} if isinstance(refusal, str) and refusal else {}))
         return Evaluated(adjacent, result if isinstance(result, dict) else {}, status, feasible,
                          value)
 
     def solve_root(self) -> Node:
+        """The initial posture, solved again with retry_options when refused without a proof:
+        there is no other node to go on with."""
+        ev = self._solve_root(retry=False)
+        if not ev.feasible and ev.status in RETRYABLE and self.problem.retry_options:
+            ev = self._solve_root(retry=True)
+            self.stats["retried"] += 1
+            self.stats["retried_solved"] += int(ev.feasible)
+        if not ev.feasible:
+            self.emit("initial_infeasible", status=ev.status)
+            detail = ev.result.get("message") or ""
+            if not detail and ev.status == "unreachable":
+                detail = _unreachable(ev.result) or ""
+            raise Stop(INITIAL_INFEASIBLE,
+                       f"initial posture {_fmt(self.problem.initial_posture)} is not feasible "
+                       f"(status {ev.status}{': ' + detail if detail else ''})")
+        return self.add_node(ev, None)
+
+    def _solve_root(self, retry: bool) -> Evaluated:
         p = self.problem
         self.check_batch(1)
         request = build_root_request(scenario=p.scenario, system=p.system,
                                      contacts=p.initial_posture, goal=p.goal, weights=p.weights,
-                                     options=self._options(), request_id=self._request_id(0))
+                                     options=self._options(retry), request_id=self._request_id(0),
+                                     fixed_locations=p.initial_locations)
         t = self.elapsed()
         (result,) = self._solve([request])
-        ev = self._evaluate(Adjacent(p.initial_posture, None, None), result, None,
-                            self.elapsed() - t)
-        if not ev.feasible:
-            self.emit("initial_infeasible", status=ev.status)
-            detail = ""
-            if isinstance(ev.result.get("solver"), dict):
-                detail = ev.result["solver"].get("ipopt_message") or ""
-            raise Stop(INITIAL_INFEASIBLE,
-                       f"initial posture {_fmt(p.initial_posture)} is not feasible "
-                       f"(status {ev.status}{': ' + detail if detail else ''})")
-        return self.add_node(ev, None)
+        return self._evaluate(Adjacent(p.initial_posture, None, None), result, None,
+                              self.elapsed() - t, retry=retry)
 
     def children_of(self, node: Node, exclude: Callable[[Posture], bool]) -> list:
         """Adj(node) minus excluded postures, after the n_min filter."""
@@ -212,7 +254,55 @@ class SearchRun:
         t = self.elapsed()
         results = self._solve(requests)
         batch_time = self.elapsed() - t
-        return [self._evaluate(a, r, node, batch_time) for a, r in zip(children, results)]
+        evaluated = [self._evaluate(a, r, node, batch_time) for a, r in zip(children, results)]
+        for ev in evaluated:
+            if ev.feasible or ev.status not in RETRYABLE:
+                continue
+            if self.problem.retry_options:
+                self.store.hold(node)   # its result is the retry's warm start
+                self.refused.append(Refused(node, ev.adjacent, ev.status))
+            else:
+                self.not_retried += 1
+        return evaluated
+
+    def retry_refused(self, skip: Callable[[Node, Posture], bool]) -> list:
+        """Solve again, in one batch and with problem.retry_options (a larger budget, more
+        starts), every child refused without a proof that the strategy still wants (``skip``
+        says which it does not). Returns [(parent, Evaluated)] of those now feasible; each
+        child is retried once."""
+        waiting, self.refused = self.refused, []
+        wanted = [r for r in waiting if not skip(r.parent, r.adjacent.child)]
+        try:
+            if not wanted:
+                return []
+            self.check_batch(len(wanted))
+            p = self.problem
+            options = self._options(retry=True)
+            requests = [build_child_request(scenario=p.scenario, system=p.system,
+                                            parent_posture=r.parent.posture,
+                                            parent_result=r.parent.result,
+                                            child_posture=r.adjacent.child, goal=p.goal,
+                                            weights=p.weights, options=options,
+                                            request_id=self._request_id(i))
+                        for i, r in enumerate(wanted)]
+            t = self.elapsed()
+            results = self._solve(requests)
+            batch_time = self.elapsed() - t
+            revived = []
+            for r, result in zip(wanted, results):
+                ev = self._evaluate(r.adjacent, result, r.parent, batch_time, retry=True)
+                if ev.feasible:
+                    revived.append((r.parent, ev))
+                else:
+                    self.failed_retries += 1
+            self.stats["retried"] += len(wanted)
+            self.stats["retried_solved"] += len(revived)
+            return revived
+        finally:
+            # the strategy adds the revived children (which keep their parents) before this
+            # list is dropped; holds of the others end here
+            for r in waiting:
+                self.store.unhold(r.parent)
 
     # ------------------------------------------------------------------ nodes
     def add_node(self, ev: Evaluated, parent: Optional[Node]) -> Node:
@@ -237,7 +327,23 @@ class SearchRun:
 
     def no_plan(self, explored: str) -> None:
         self.emit("no_plan")
-        raise Stop(NO_PLAN, f"no plan: {explored}")
+        raise Stop(NO_PLAN, f"no plan: {explored}{self._refusals()}")
+
+    def _refusals(self) -> str:
+        """What the refused children were: proofs, or searches that found nothing."""
+        refused = self.stats["refused"]
+        parts = []
+        proven = sum(refused[k] for k in PROVEN)
+        if proven:
+            parts.append(f"{proven} proven unreachable")
+        if self.stats["retried"]:
+            parts.append(f"{self.failed_retries} of {self.stats['retried']} not found again when "
+                         "retried with retry_options (a larger budget, more starts)")
+        if self.not_retried:
+            parts.append(f"{self.not_retried} not found and not retried (retry_options is off)")
+        if refused["other"]:
+            parts.append(f"{refused['other']} unusable results")
+        return f"; of the refused children: {', '.join(parts)}" if parts else ""
 
 
 def _fmt(p) -> str:

@@ -2,8 +2,8 @@
 
 The node implements :class:`PostureSolver` with concurrent ``SolvePosture`` service calls; tests use
 a fake. A result is a posture-result dict (docs/contracts.md); only ``status == "solved"`` counts as
-feasible, every other status (``infeasible``, ``iteration_limit``, ``time_limit``, ``solver_error``,
-missing) makes the child infeasible.
+feasible, every other status (``unreachable``, ``infeasible``, ``not_found``, ``time_limit``,
+``solver_error``, missing) refuses the child.
 """
 
 from __future__ import annotations
@@ -11,6 +11,11 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 SOLVED = "solved"
+# Refusals that prove the posture does not exist (the generator's reach bounds), and those that
+# only say a search found nothing (a local solver's verdicts, limits, failures): a planner
+# solves the latter again with a larger budget before it answers no_plan.
+PROVEN = ("unreachable",)
+RETRYABLE = ("infeasible", "not_found", "time_limit", "solver_error")
 
 
 class SolverUnavailable(RuntimeError):

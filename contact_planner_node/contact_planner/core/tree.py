@@ -73,6 +73,15 @@ class NodeStore:
     def pin(self, node: Node) -> None:
         node.pinned = True
 
+    def hold(self, node: Node) -> None:
+        """Keep ``node`` (and its ancestors) stored while something outside the tree needs it,
+        like a child waiting to be solved again; each hold ends with one unhold."""
+        node.n_children += 1
+
+    def unhold(self, node: Node) -> None:
+        node.n_children -= 1
+        self._collect(node)
+
     def unpin(self, node: Node) -> None:
         node.pinned = False
         self._collect(node)

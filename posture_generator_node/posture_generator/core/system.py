@@ -260,6 +260,11 @@ class System:
                     raise RequestError(errors.UNKNOWN_CONTACT, f"{key}/{index}",
                                        f"unknown contact {contact_id!r}")
             self.check_posture(self.scenario.get(key, []), key)
+        for contact_id in self.scenario.get("initial_locations") or {}:
+            if contact_id not in self.scenario.get("initial_posture", []):
+                raise RequestError(errors.UNKNOWN_CONTACT, f"initial_locations/{contact_id}",
+                                   f"contact {contact_id!r} is not in the initial posture "
+                                   f"{self.scenario.get('initial_posture', [])}")
 
     def check_posture(self, contact_ids, field_name="contacts"):
         """A posture uses each surface at most once and names known contacts."""
