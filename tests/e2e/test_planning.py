@@ -32,6 +32,8 @@ EXPECTED = {
     "seed_s2_two_platforms": [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"],
                               ["C4"]],
     "seed_s3_swapped": [["C1"], ["C1", "C4"], ["C4"]],
+    # the stick lies on the table (C0, friction only); the left arm picks it up, hands it over
+    "table_pickup": [["C0"], ["C0", "C1"], ["C1"], ["C1", "C2"], ["C2"]],
 }
 LOCATION_TOL_M = 1e-3
 LOCATION_TOL_RAD = math.radians(1.0)
@@ -203,6 +205,8 @@ CASES = [
     pytest.param("seed_s3_swapped", "optimal", id="s3-optimal", marks=pytest.mark.slow),
     pytest.param("seed_s2_two_platforms", "greedy", id="s2-greedy", marks=pytest.mark.slow),
     pytest.param("seed_s2_two_platforms", "optimal", id="s2-optimal", marks=pytest.mark.slow),
+    pytest.param("table_pickup", "greedy", id="table-greedy"),
+    pytest.param("table_pickup", "optimal", id="table-optimal", marks=pytest.mark.slow),
 ]
 
 
