@@ -671,7 +671,7 @@ def test_a_child_refused_without_proof_is_retried_before_no_plan(strategy, statu
     first = [e for e in events if e["kind"] == "child_solved" and e["contacts"] == ["C2", "C3"]]
     assert first[0]["status"] == status and "message" in first[0]
     again = [r for r in solver.requests if r["contacts"] == ["C2", "C3"]][-1]
-    assert again["options"]["max_iterations"] == 600 and again["options"]["restarts"] == 3
+    assert again["options"]["max_iterations"] == 600 and again["options"]["restarts"] == 8
     assert again["fixed_locations"] == {  # the memory constraint holds for the retry too
         "C2": next(c["location"] for c in out["postures"][2]["result"]["contacts"])}
     st_ = out["statistics"]

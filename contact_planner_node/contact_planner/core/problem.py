@@ -13,9 +13,9 @@ GREEDY = "greedy"
 OPTIMAL = "optimal"
 STRATEGIES = (GREEDY, OPTIMAL)
 # The options (over solver_options) with which a child refused without a proof is solved once
-# more before the search answers no_plan: 4x the feasibility budget and three more starts. The
-# false negatives bench_verdicts found needed 110 to 250 iterations from their own start.
-DEFAULT_RETRY_OPTIONS = {"max_iterations": 600, "restarts": 3, "stall_iterations": 0,
+# more before the search answers no_plan: 4x the feasibility budget and eight further starts
+# whose perturbed guesses differ from the first solve's (another seed).
+DEFAULT_RETRY_OPTIONS = {"max_iterations": 600, "restarts": 8, "seed": 1, "stall_iterations": 0,
                          "time_limit_s": 30.0}
 
 

@@ -18,9 +18,9 @@ from . import verdict
 from .verdict import Attempt
 
 DEFAULT_REGULARIZATION = 1e-3
-DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
+DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 6, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None, "hessian": "limited-memory", "stall_iterations": 0,
-                   "reach_check": True}
+                   "reach_check": True, "seed": 0}
 ACTIVATION_DISTANCE = 0.15
 # options.stall_iterations (off by default): the feasibility phase may give up when its
 # violation has not halved within this many iterations. It was on (20) until bench_verdicts
@@ -30,8 +30,12 @@ ACTIVATION_DISTANCE = 0.15
 MAX_COLLISION_ROUNDS = 4
 # Perturbed starts (options.restarts beyond the scenario's guess): each actuated joint of the
 # request's guess moved uniformly within this fraction of its range, from a fixed seed per start
-# so that a request always gets the same answer.
+# (options.seed) so that a request always gets the same answer. A perturbed start gets half the
+# iteration budget: in bench_verdicts the ones that succeeded where the guesses failed (sticks
+# near the arms' torque limits) found a valid point within 41 to 63 iterations, and more starts
+# found what more iterations did not.
 PERTURBATION = 0.25
+PERTURBED_BUDGET = 0.5
 
 IPOPT_SOLVED = (0, 1)
 IPOPT_INFEASIBLE = (2, 3, 4, -2)
@@ -153,7 +157,10 @@ class PostureGenerator:
         """Phase 1 from each start in turn until one reaches a valid point; the verdict comes
         from why each start ended (verdict.py)."""
         phase, attempts = None, []
-        for label, start in self._starts(q_ref, restarts):
+        budget = problem.max_iterations
+        for label, start in self._starts(q_ref, restarts, int(problem.options["seed"])):
+            perturbed = label.startswith("perturbed")
+            problem.max_iterations = max(1, int(budget * PERTURBED_BUDGET)) if perturbed else budget
             attempt = self._solve_phase(problem, *self._starting_point(
                 start, problem.contacts, problem.fixed, problem.candidates, problem.margin),
                 weights, first_feasible=True)
@@ -163,14 +170,15 @@ class PostureGenerator:
             attempts.append(Attempt(label, verdict.FEASIBLE if attempt.feasible
                                     else attempt.stopped_by, attempt.iterations
                                     - sum(a.iterations for a in attempts), attempt.violation,
-                                    int(attempt.info["status"])))
+                                    int(attempt.info["status"]), problem.max_iterations))
             if attempt.feasible or attempt.stopped_by == verdict.TIME:
                 break
+        problem.max_iterations = budget
         phase.attempts = attempts
         phase.status = verdict.status_of(attempts)
         return phase
 
-    def _starts(self, q_ref, restarts):
+    def _starts(self, q_ref, restarts, seed=0):
         """(label, configuration): the request's guess, then the scenario's own guess, then the
         request's guess perturbed, until `restarts` further starts have been given."""
         yield "request's guess", q_ref
@@ -179,7 +187,7 @@ class PostureGenerator:
             given += 1
             yield "scenario's guess", self.system.q_default
         for k in range(restarts - given):
-            yield f"perturbed guess {k + 1}", self._perturbed(q_ref, seed=k + 1)
+            yield f"perturbed guess {k + 1}", self._perturbed(q_ref, seed=(seed, k + 1))
 
     def _perturbed(self, q, seed):
         model, system = self.system.model, self.system

@@ -50,6 +50,7 @@ class Attempt:
     iterations: int
     violation: float
     ipopt_status: int = 0
+    budget: int = 0        # the iterations this start was given
 
     def as_dict(self) -> dict:
         violation = self.violation if np.isfinite(self.violation) else 1e300
@@ -88,7 +89,8 @@ def status_of(attempts: list[Attempt]) -> str:
 
 _REASON_TEXT = {
     LOCAL_INFEASIBILITY: "converged to a point of local infeasibility",
-    ITERATION_BUDGET: "used its iteration budget (options.max_iterations = {max_iterations})",
+    ITERATION_BUDGET: "used its budget of {budget} iterations (options.max_iterations = "
+                      "{max_iterations}{halved})",
     STALL: "stopped by the stall rule: the violation did not halve in {stall_iterations} "
            "iterations (options.stall_iterations)",
     COLLISION_ROUNDS: "kept meeting new collisions after {collision_rounds} rounds of added pairs",
@@ -124,8 +126,9 @@ def message(status: str, attempts: list[Attempt], options: dict, worst: str,
               "collision_rounds": collision_rounds}
 
     def why(a):
+        halved = ", halved for a perturbed start" if a.start.startswith("perturbed") else ""
         return _REASON_TEXT[a.stopped_by].format(
-            **fields, code=a.ipopt_status,
+            **fields, code=a.ipopt_status, budget=a.budget, halved=halved,
             gave_up=_GAVE_UP.get(a.ipopt_status, f"stopped (Ipopt status {a.ipopt_status})"))
     tried = "; ".join(f"from the {a.start}, it {why(a)} after {a.iterations} iterations"
                       for a in attempts)
