@@ -18,12 +18,16 @@ Problems (over 300):
   * heavy sticks: the plan postures of S1 and S2 with the stick's mass raised towards the arms'
     torque limits (its inertia scaled with it).
 
-    python bench/bench_verdicts.py [--random 30] [--seed 2] [--name verdicts]
+    python bench/bench_verdicts.py [--random 30] [--seed 2] [--name verdicts] [--options JSON]
+
+--options: options given to every default solve (e.g. '{"stall_iterations": 20}' to measure a
+stop rule); the retry and thorough solves add theirs over them.
 
 Writes bench/results/verdicts.json: per group and scenario the default's success rate, the
 false-negative rate, the statuses, and the time of the default solves.
 """
 import argparse
+import json
 import re
 import shutil
 import sys
@@ -83,8 +87,12 @@ def solve(generator, request, config):
     return result, elapsed, verified
 
 
+DEFAULT_OVERRIDES = {}   # --options
+
+
 def judge(generator, request, config, record):
     """Solve with the defaults; when that gives no verified posture, solve thoroughly."""
+    request = {**request, "options": {**DEFAULT_OVERRIDES, **request.get("options", {})}}
     result, elapsed, verified = solve(generator, request, config)
     record.update(status=result["status"], verified=verified, time_s=elapsed,
                   iterations=result["solver"]["iterations"], message=result.get("message", ""))
@@ -166,7 +174,9 @@ def main():
     parser.add_argument("--random", type=int, default=30, help="random guesses per contact set")
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--name", default="verdicts", help="result file name (bench/results/)")
+    parser.add_argument("--options", default="{}", help="options of every default solve (JSON)")
     args = parser.parse_args()
+    DEFAULT_OVERRIDES.update(json.loads(args.options))
     records = []
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
     plan_problems(library, CONFIG, PLANS, "plan_posture", records)
@@ -183,6 +193,7 @@ def main():
           f"{a['false_negatives_after_retry']} after the planner's retry, "
           f"median {a['time_s']['median'] * 1000:.0f} ms")
     write(args.name, {"command": " ".join(["python bench/bench_verdicts.py"] + sys.argv[1:]),
+                      "default_overrides": DEFAULT_OVERRIDES,
                       "retry_options": DEFAULT_RETRY_OPTIONS, "thorough_options": THOROUGH,
                       "figures": result, "records": records})
 
