@@ -11,6 +11,11 @@ S2 = "seed_s2_two_platforms"
 
 
 def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_dir):
+    """The plan is kept running, whatever the machine's speed, by freezing the only generator
+    (SIGSTOP) once it has solved the first posture; a second generator starts, is discovered
+    during the plan, and solves part of it; the first is then resumed and finishes its solve."""
+    import signal
+
     from contact_planning_interfaces.srv import SolvePosture
     from tests.support.ros_harness import posture_generator_process, started
     name = "contact_planner_join"
@@ -21,28 +26,29 @@ def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_di
     events.wait_matched(1)
     late = ros_client.subscribe("/posture_generator_join2/solutions", qos(depth=1000))
     rid = "join"
-    # The exact Hessian's slower postures keep the plan running (about 9 s here, against 3.6 s
-    # with the default mode even at 400 objective iterations, which stop early once acceptable)
-    # well past the time a second generator process needs to start and be discovered.
     call = PlanCall(ros_client, f"/{name}/plan_contacts",
-                    {"scenario": S2, "strategy": "optimal", "request_id": rid,
-                     "solver_options": {"hessian": "exact"}})
+                    {"scenario": S2, "strategy": "optimal", "request_id": rid})
     events.wait_for(lambda ms: any(m.get("request_id") == rid and m.get("kind") == "child_solved"
                                    for m in ms), timeout=120)
+    first = gens[0]
+    first.signal_group(signal.SIGSTOP)
     joined = posture_generator_process(ros_log_dir, name="posture_generator_join2")
     try:
         started([joined], ros_client, [(SolvePosture, "/posture_generator_join2/solve_posture")])
         assert "/posture_generator_join2/solve_posture" in \
             ros_client.services_of_type(SOLVE_POSTURE_TYPE)
         late.wait_matched(1)
+        late.wait_for(lambda ms: any(str(m.get("request_id", "")).startswith(rid + "/")
+                                     for m in ms), timeout=120)
+        first.signal_group(signal.SIGCONT)
         response, plan_dict = call.wait()
         assert response.success and plan_dict["status"] == "goal_reached", response.message
         solved_late = [m for m in late.snapshot()
                        if str(m.get("request_id", "")).startswith(rid + "/")]
-        assert solved_late, "the generator that joined solved none of the plan's postures"
         solved = plan_dict["statistics"]["postures_solved"]
-        assert len(solved_late) < solved  # the first generator solved the others
+        assert 0 < len(solved_late) < solved  # the first generator solved the others
     finally:
+        first.signal_group(signal.SIGCONT)
         joined.stop()
         ros_client.unsubscribe(late)
         ros_client.unsubscribe(events)
