@@ -10,8 +10,9 @@ Request (msgs_schemas/schemas/plan_contacts_request.schema.json): ``scenario`` (
 ``system`` (an inline scenario), and optionally ``initial_posture``, ``final_posture``, ``goal``
 ({object, position, tolerance, quaternion}), ``strategy`` (greedy | optimal), ``weights``
 ({object_distance, torque}), ``n_min``, ``final_match`` (exact | superset), ``budgets``
-({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options)
-and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
+({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options),
+``motions`` (default true: a motion for every transition, see docs/contracts.md "Motions"),
+``motion_options`` and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
 "seed_s2_two_platforms", "strategy": "greedy"}`` is complete. Without a time budget the
 service's ``default_time_limit_s`` applies; without a request_id one is generated.
 
@@ -65,7 +66,7 @@ DEFAULT_TIME_LIMIT_S = 300.0
 MAX_REQUEST_ID = 150  # posture request ids are "<request_id>/<n>", at most 200 characters
 INTERNAL_ERROR_STATUS = "internal_error"
 STATISTICS_KEYS = ("nodes_expanded", "postures_solved", "feasible", "infeasible", "backtracks",
-                   "wall_time_s", "peak_stored_nodes", "solver_calls")
+                   "wall_time_s", "peak_stored_nodes", "solver_calls", "motions_not_found")
 
 REQUEST_ID_IN_USE = "REQUEST_ID_IN_USE"  # a plan with this request_id is running or queued
 BUSY = "BUSY"  # the plan queue is full
@@ -151,7 +152,7 @@ class PlanningService:
         problem["budgets"], notes = self._budgets(request.get("budgets") or {})
         problem["options"], more = self._solver_options(request.get("solver_options") or {})
         notes += more
-        for key in ("strategy", "n_min", "final_match"):
+        for key in ("strategy", "n_min", "final_match", "motions", "motion_options"):
             if key in request:
                 problem[key] = request[key]
         problem["request_id"] = request.get("request_id") or uuid.uuid4().hex[:12]

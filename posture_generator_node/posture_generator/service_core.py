@@ -38,6 +38,7 @@ import math
 import os
 import threading
 import traceback
+import weakref
 from pathlib import Path
 
 from .core import ModelLibrary, PostureGenerator, RequestError, System
@@ -45,6 +46,7 @@ from .core import errors
 from .core.generator import DEFAULT_OPTIONS
 from .core.limits import Limits, check_values, scan_scenario
 from .core.schemas import validate
+from .motion import MotionOptions, MotionPlanner, PostureState
 
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
@@ -255,6 +257,8 @@ class PostureService:
         self.limits = limits or Limits()
         self.max_solve_time_s = float(max_solve_time_s)
         self._generators: collections.OrderedDict = collections.OrderedDict()
+        # one MotionPlanner per cached System (kept while its System is)
+        self._motion_planners: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
         self.stats = collections.Counter()
 
@@ -270,6 +274,8 @@ class PostureService:
                 generator = self._generator_for(request)
                 clamped = self._clamp_time_limit(request)
                 result = generator.solve(request)
+                if "motion" in request and result.get("status") == "solved":
+                    result["motion"] = self._motion(generator.system, request, result)
                 text = self._dump_result(result)
             except RequestError as exc:
                 self.stats["refused"] += 1
@@ -287,6 +293,17 @@ class PostureService:
                 message += (f" (options/time_limit_s {clamped:g} s clamped to "
                             f"max_solve_time_s = {self.max_solve_time_s:g} s)")
             return True, "", message, text
+
+    def _motion(self, system, request, result) -> dict:
+        """The motion from the request's `motion.from` posture to the solved one."""
+        spec = request["motion"]
+        planner = self._motion_planners.get(system)
+        if planner is None:
+            planner = self._motion_planners[system] = MotionPlanner(system)
+        options = MotionOptions.from_dict(spec.get("options"), "motion/options")
+        start = PostureState.from_result(system, spec["from"], "motion/from")
+        goal = PostureState.from_result(system, result, "result")
+        return planner.plan(start, goal, options, margin=result["collision"]["margin"])
 
     def cached_systems(self) -> list:
         with self._lock:

@@ -125,7 +125,7 @@ def check_plan_shape(out, problem, solver):
     assert out["strategy"] == problem.strategy and out["request_id"] == problem.request_id
     assert set(out["statistics"]) == {"nodes_expanded", "postures_solved", "feasible",
                                       "infeasible", "backtracks", "wall_time_s",
-                                      "peak_stored_nodes", "solver_calls"}
+                                      "peak_stored_nodes", "solver_calls", "motions_not_found"}
     st_ = out["statistics"]
     assert st_["postures_solved"] == len(solver.requests) == st_["feasible"] + st_["infeasible"]
     assert st_["solver_calls"] == len(solver.calls)

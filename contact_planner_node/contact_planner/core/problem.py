@@ -53,6 +53,10 @@ class PlanningProblem:
     # "superset" (the goal test of our spec: the posture contains the final contacts and the
     # object is within tolerance of its goal) or "exact" (the thesis's sigma_n == sigma_final)
     final_match: str = SUPERSET
+    # plan a motion for every transition (the child requests carry the parent posture and these
+    # options; a child whose motion is not found is refused); False: postures only
+    motions: bool = True
+    motion_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
@@ -109,6 +113,10 @@ class PlanningProblem:
                 raise ProblemError("goal.tolerance", "must be a finite number >= 0")
         if not isinstance(self.solver_options, dict):
             raise ProblemError("options", "must be an object")
+        if not isinstance(self.motions, bool):
+            raise ProblemError("motions", "must be true or false")
+        if not isinstance(self.motion_options, dict):
+            raise ProblemError("motion_options", "must be an object")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -118,7 +126,8 @@ class PlanningProblem:
         Keys: scenario | system, contacts ({id: [a, b]} or {id: {"surfaces": [a, b]}}),
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
         weights {object_distance, torque}, strategy, n_min, final_match,
-        budgets {max_nodes, max_postures, time_limit_s}, options, request_id.
+        budgets {max_nodes, max_postures, time_limit_s}, options, request_id, motions,
+        motion_options.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -181,6 +190,8 @@ class PlanningProblem:
                       strategy=d.get("strategy", GREEDY), n_min=d.get("n_min", 1),
                       budgets=budgets, solver_options=dict(d.get("options") or {}),
                       request_id=str(d.get("request_id", "")),
-                      final_match=d.get("final_match", SUPERSET))
+                      final_match=d.get("final_match", SUPERSET),
+                      motions=d.get("motions", True),
+                      motion_options=dict(d.get("motion_options") or {}))
         problem.validate()
         return problem

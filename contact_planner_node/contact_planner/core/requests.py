@@ -5,7 +5,10 @@ Child of a solved parent:
   * ``fixed_locations``: the parent's location ``(x, y, theta)`` of every contact kept from parent
     to child -- the memory constraint the thesis lacked (its grasps slid between postures);
   * ``initial_guess``: the parent's ``entities`` (joints and base), a warm start;
-  * goal, weights, options and the scenario reference (name or inline system) passed through.
+  * goal, weights, options and the scenario reference (name or inline system) passed through;
+  * ``motion`` (when the problem asks for motions): the parent posture (its entities and its
+    contacts' locations) and the motion options, so that the generator that solves the child
+    also plans the motion from the parent to it (docs/contracts.md, "Motions").
 """
 
 from __future__ import annotations
@@ -90,9 +93,23 @@ def build_root_request(*, scenario, system, contacts, goal, weights, options, re
 
 def build_child_request(*, scenario, system, parent_posture: Iterable[str], parent_result: dict,
                         child_posture: Iterable[str], goal, weights, options,
-                        request_id: str) -> dict:
+                        request_id: str, motion_options: Optional[dict] = None) -> dict:
+    """motion_options None: no motion asked; a dict (maybe empty): the motion from the parent."""
     kept = frozenset(parent_posture) & frozenset(child_posture)
-    return build_request(scenario=scenario, system=system, contacts=child_posture, goal=goal,
-                         weights=weights, options=options, request_id=request_id,
-                         fixed_locations=fixed_locations_from(parent_result, kept),
-                         initial_guess=initial_guess_from(parent_result))
+    request = build_request(scenario=scenario, system=system, contacts=child_posture, goal=goal,
+                            weights=weights, options=options, request_id=request_id,
+                            fixed_locations=fixed_locations_from(parent_result, kept),
+                            initial_guess=initial_guess_from(parent_result))
+    if motion_options is not None:
+        request["motion"] = motion_from(parent_result, motion_options)
+    return request
+
+
+def motion_from(parent_result: dict, motion_options: dict) -> dict:
+    """A request's ``motion``: the parent posture reduced to what a motion needs."""
+    contacts = [{"id": cid, "location": loc}
+                for cid, loc in locations_by_id(parent_result).items()]
+    motion = {"from": {"entities": initial_guess_from(parent_result), "contacts": contacts}}
+    if motion_options:
+        motion["options"] = dict(motion_options)
+    return motion

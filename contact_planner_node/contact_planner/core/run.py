@@ -29,6 +29,7 @@ PLAN_STATUSES = (GOAL_REACHED, NO_PLAN, BUDGET_EXHAUSTED, CANCELLED, INITIAL_INF
                  SOLVER_ERROR)
 
 INVALID_RESULT = "invalid_result"  # child_solved status of a "solved" result the metric can't use
+MOTION_NOT_FOUND = "motion_not_found"  # ... of a "solved" result whose motion was not found
 
 
 class Stop(Exception):
@@ -68,7 +69,7 @@ class SearchRun:
         self.best: Optional[Node] = None  # best partial node (lowest metric), pinned
         self.stats = {"nodes_expanded": 0, "postures_solved": 0, "feasible": 0,
                       "infeasible": 0, "backtracks": 0, "wall_time_s": 0.0,
-                      "peak_stored_nodes": 0, "solver_calls": 0}
+                      "peak_stored_nodes": 0, "solver_calls": 0, "motions_not_found": 0}
 
     # ------------------------------------------------------------------ events / time
     def elapsed(self) -> float:
@@ -147,6 +148,10 @@ class SearchRun:
         p = self.problem
         status = result.get("status") if isinstance(result, dict) else None
         feasible, value = is_feasible(result), None
+        motion_reason = motion_refusal(result) if feasible else None
+        if motion_reason is not None:  # the posture holds, but no motion reaches it
+            feasible, status = False, MOTION_NOT_FOUND
+            self.stats["motions_not_found"] += 1
         if feasible:
             try:
                 value = metric(result, p.weights, p.goal)
@@ -158,7 +163,7 @@ class SearchRun:
             solve_time = float(result["solver"]["time_s"])
         except (KeyError, TypeError, ValueError):
             pass
-        reason = _unreachable(result)
+        reason = motion_reason or _unreachable(result)
         self.emit("child_solved", contacts=list(posture_key(adjacent.child)),
                   parent=None if parent is None else parent.contacts,
                   transition=adjacent.transition, changed_contact=adjacent.contact_id,
@@ -207,7 +212,9 @@ class SearchRun:
         requests = [build_child_request(scenario=p.scenario, system=p.system,
                                         parent_posture=node.posture, parent_result=node.result,
                                         child_posture=a.child, goal=p.goal, weights=p.weights,
-                                        options=options, request_id=self._request_id(i))
+                                        options=options, request_id=self._request_id(i),
+                                        motion_options=(p.motion_options if p.motions
+                                                        else None))
                     for i, a in enumerate(children)]
         t = self.elapsed()
         results = self._solve(requests)
@@ -242,6 +249,18 @@ class SearchRun:
 
 def _fmt(p) -> str:
     return "{" + ", ".join(posture_key(p)) + "}"
+
+
+def motion_refusal(result) -> Optional[str]:
+    """Why a solved child is refused for its motion (the result's motion was asked for and not
+    found), or None: a child without a motion (none asked) or with one found is not refused."""
+    motion = result.get("motion") if isinstance(result, dict) else None
+    if motion is None:
+        return None
+    if isinstance(motion, dict) and motion.get("status") == "found":
+        return None
+    message = motion.get("message") if isinstance(motion, dict) else None
+    return message if isinstance(message, str) and message else "no motion from the parent"
 
 
 def _unreachable(result) -> Optional[str]:

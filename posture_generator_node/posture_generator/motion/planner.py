@@ -1,0 +1,211 @@
+"""MotionPlanner: the motion from one posture to an adjacent one (or to another posture of the
+same contact set), direct first, on the constraint manifold with OMPL when that fails.
+
+A transition k -> k+1 keeps the contacts common to both postures (each at its location) and
+makes or breaks at most one:
+  * transit (-C): C's pad first leaves along the normal (retreat, `approach_distance`), only the
+    dofs that move C's surfaces but none of a held contact's moving; then everything moves to
+    posture k+1 on the held contacts;
+  * transfer (+C): everything moves on the held contacts to posture k+1 with C's pad backed off
+    along the normal, then the pad comes in along the normal (approach).
+The load is carried by the held contacts throughout (and by C at the waypoint where it still
+or already touches). See path.py for how a segment is built and checked.
+"""
+import time
+
+import numpy as np
+
+from ..core import errors
+from ..core.errors import RequestError
+from .options import MotionOptions
+from .path import WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
+from .projection import Projector
+from .stability import StabilityCheck
+from .sweep import SweptCollisions
+from .trajectory import motion_json
+
+FREE_BODY_STIFFNESS = 1e4
+LOCATION_MATCH = 1e-6   # m, rad: a contact common to both postures must be at one location
+
+
+class MotionError(RequestError):
+    """The two postures cannot be joined by one motion whatever the path (a request error)."""
+
+
+class MotionPlanner:
+    """Plans motions in one System (built once, reused for many motions; not thread-safe)."""
+
+    def __init__(self, system):
+        self.system = system
+        self.projector = Projector(system)
+        self.stability = StabilityCheck(system)
+        self.sweep = SweptCollisions(system)
+        self._sampler = None
+        # The direct path moves free bodies (objects, floating bases) along the straight line
+        # between their two poses and lets the robots follow: the projection changes their dofs
+        # only at a cost FREE_BODY_STIFFNESS times a joint's. An object then sweeps the convex
+        # hull of its two poses, clear of a floor both of them clear, where a straight line in
+        # joint space can swing it through.
+        self.free_body_stiffness = np.ones(system.model.nv)
+        self.free_body_stiffness[system.unactuated_dofs] = FREE_BODY_STIFFNESS
+
+    def plan(self, start, goal, options: MotionOptions | None = None, margin=None) -> dict:
+        """The motion JSON from `start` to `goal` (PostureStates); status found or not_found."""
+        options = options or MotionOptions()
+        started = time.perf_counter()
+        deadline = started + options.time_limit_s
+        margin = float(options.collision_margin if options.collision_margin is not None else
+                       (self.system.margin if margin is None else margin))
+        transition = self._transition(start, goal)
+        builder = SegmentBuilder(self.system, self.projector, self.stability, self.sweep, margin,
+                                 options, deadline)
+        attempts = []
+        waypoints, method = None, None
+        try:
+            waypoints = self._direct(builder, start, goal, transition, options)
+            method = "direct"
+        except SegmentFailed as exc:
+            attempts.append({"method": "direct", "message": str(exc)})
+        if waypoints is None and options.sampling and time.perf_counter() < deadline:
+            try:
+                waypoints = self._sampling(builder, start, goal, transition, options, deadline)
+                method = "sampling"
+            except SegmentFailed as exc:
+                attempts.append({"method": "sampling", "message": str(exc)})
+        return motion_json(self.system, start, goal, transition, waypoints, method, attempts,
+                           options, margin, time.perf_counter() - started)
+
+    # --- what the transition is -----------------------------------------------------------------
+    def _transition(self, start, goal) -> dict:
+        held = sorted(set(start.contacts) & set(goal.contacts))
+        made = sorted(set(goal.contacts) - set(start.contacts))
+        broken = sorted(set(start.contacts) - set(goal.contacts))
+        if len(made) + len(broken) > 1:
+            raise MotionError(errors.SCHEMA_VIOLATION, "to/contacts",
+                              "a motion makes or breaks at most one contact: from "
+                              f"{{{', '.join(start.contacts)}}} to {{{', '.join(goal.contacts)}}} "
+                              f"makes {made or 'none'} and breaks {broken or 'none'}")
+        for cid in held:
+            if np.max(np.abs(start.locations[cid] - goal.locations[cid])) > LOCATION_MATCH:
+                raise MotionError(errors.SCHEMA_VIOLATION, f"to/contacts/{cid}/location",
+                                  f"contact {cid} is held by both postures but at different "
+                                  "locations: a held contact cannot slide")
+        locations = {**start.locations, **goal.locations}
+        kind = "transfer" if made else "transit" if broken else "move"
+        return {"kind": kind, "held": held, "made": made[0] if made else None,
+                "broken": broken[0] if broken else None, "locations": locations}
+
+    def _contacts(self, ids):
+        return [self.system.contacts[c] for c in ids]
+
+    def _pairs(self, ids):
+        return self.system.collision_pairs(self._contacts(ids))
+
+    def _side_dofs(self, contact, held_ids) -> np.ndarray | None:
+        """Dofs that move the contact's surfaces but no held contact's (None if there are none:
+        then every dof may move)."""
+        mask = self.system.support_mask
+        moving = mask[contact.a.joint_id] | mask[contact.b.joint_id]
+        for held in self._contacts(held_ids):
+            moving &= ~(mask[held.a.joint_id] | mask[held.b.joint_id])
+        return moving if moving.any() else None
+
+    # --- the direct path ------------------------------------------------------------------------
+    def segment_ends(self, builder, start, goal, t, options) -> dict:
+        """The parts of a transition around its main segment: the retreat's checked waypoints
+        (`before`), the main segment's ends and rules, the approach's rules (or None)."""
+        held, d = self._contacts(t["held"]), options.approach_distance
+        loc = t["locations"]
+        held_ids = tuple(t["held"])
+        before, q_from = [], start.q
+        if t["broken"] is not None and d > 0:
+            contact = self.system.contacts[t["broken"]]
+            retreat = Rules("retreat", held, loc, contact, (0.0, d),
+                            self._side_dofs(contact, t["held"]),
+                            self._pairs(held_ids + (contact.id,)), held_ids,
+                            load_at_start=held_ids + (contact.id,))
+            q_from = self._lifted(start.q, retreat, 1.0, builder.margin)
+            before = builder.build(retreat, start.q, q_from)
+        q_to, approach = goal.q, None
+        if t["made"] is not None and d > 0:
+            contact = self.system.contacts[t["made"]]
+            approach = Rules("approach", held, loc, contact, (d, 0.0),
+                             self._side_dofs(contact, t["held"]),
+                             self._pairs(held_ids + (contact.id,)), held_ids,
+                             load_at_end=held_ids + (contact.id,))
+            q_to = self._lifted(goal.q, approach, 0.0, builder.margin)
+        main = Rules(t["kind"], held, loc, pairs=self._pairs(held_ids), load=held_ids,
+                     load_at_start=None if before else tuple(start.contacts),
+                     load_at_end=None if approach else tuple(goal.contacts))
+        return {"before": before, "from": q_from, "to": q_to, "main": main,
+                "approach": approach}
+
+    def _direct(self, builder, start, goal, t, options):
+        """The straight path: first the robots' joints on a straight line with the free bodies
+        carried, then the free bodies on the straight line between their poses with the
+        robots following (the least change of their joints)."""
+        ends = self.segment_ends(builder, start, goal, t, options)
+        failures = []
+        for carried, stiffness in ((True, None), (False, self.free_body_stiffness)):
+            ends["main"].carried, ends["main"].stiffness = carried, stiffness
+            before = ends["before"]
+            try:
+                points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
+                                                          first=before[-1] if before else None))
+                if ends["approach"] is not None:
+                    points = self._join(points, builder.build(ends["approach"], ends["to"],
+                                                              goal.q, first=points[-1]))
+                return points
+            except SegmentFailed as exc:
+                failures.append(str(exc))
+                if "time budget" in str(exc):
+                    break
+        ends["main"].carried, ends["main"].stiffness = False, None
+        raise SegmentFailed("; ".join(dict.fromkeys(failures)))
+
+    def _lifted(self, q, rules, s, margin):
+        """The configuration at fraction s of a lift segment, from q and clear of collisions:
+        moving only the dofs of the pad's side when they can do it, else every dof (the held
+        contacts then carry the other body away from the pad; a wrist at its joint limit cannot
+        lift the pad straight), else every dof with the free bodies stiff."""
+        held = rules.constraints(self.system, s)
+        side = rules.movable
+        tries = ([(side, None)] if side is not None else []) + [
+            (None, None), (None, self.free_body_stiffness)]
+        reason = "joint limits or reach"
+        for movable, stiffness in tries:
+            lifted, frames = self.projector.project(q, held, movable, stiffness)
+            if lifted is None:
+                continue
+            lower = self.sweep.lower_bounds(frames, rules.pairs, margin)
+            if len(lower) and float(np.min(lower)) < margin - WAYPOINT_SLACK:
+                row = int(np.argmin(lower))
+                reason = f"{self._pair_name(rules.pairs[row])} would be {lower[row] * 1e3:.1f} mm apart"
+                lifted, frames = self.projector.clear(lifted, held, rules.pairs, margin, movable,
+                                                      stiffness)
+                if lifted is None:
+                    continue
+            rules.movable, rules.stiffness = movable, stiffness
+            return lifted
+        raise SegmentFailed(f"{rules.phase}: the pad cannot be moved "
+                            f"{max(rules.lift) * 100:.0f} cm along the normal of contact "
+                            f"{rules.lifted.id} ({reason})")
+
+    def _pair_name(self, pair) -> str:
+        g = self.system.geometries
+        return f"{g[pair[0]].entity}/{g[pair[0]].link} and {g[pair[1]].entity}/{g[pair[1]].link}"
+
+    @staticmethod
+    def _join(first: list, second: list) -> list:
+        """Two segments' waypoints; where they meet, the waypoint of the one that carries less
+        (the end of a retreat is the start of the transit, described by the transit's rules)."""
+        if not first:
+            return second
+        return first[:-1] + second
+
+    # --- sampling on the constraint manifold ----------------------------------------------------
+    def _sampling(self, builder, start, goal, t, options, deadline):
+        from .sampling import ManifoldSampler
+        if self._sampler is None:
+            self._sampler = ManifoldSampler(self.system, self.projector)
+        return self._sampler.plan(self, builder, start, goal, t, options, deadline)

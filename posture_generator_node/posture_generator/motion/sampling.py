@@ -1,0 +1,232 @@
+"""Sampling on the held contacts' constraint manifold with OMPL (ProjectedStateSpace).
+
+Used when the direct path of a transition's main segment fails. The ambient space is a real
+vector: every actuated joint, then for every free body its position and a rotation vector
+relative to its orientation at the segment's start (R = R0 exp(w)), bounded by the joint limits
+and by a box around the free bodies' two positions. The constraint is the held contacts'
+residual (held.py) with its Jacobian from Pinocchio's, mapped to the ambient coordinates; OMPL
+projects samples and steps onto it (Newton) and RRT-Connect connects start and goal, the
+validity checker asking for the joint limits, the collision margin and a feasible force LP.
+The path OMPL returns is shortened (its path simplifier), then every gap of it is rebuilt and
+checked exactly as a direct segment is (path.py): projected waypoints, swept collision
+certificate, force LP at each waypoint. OMPL's own checks only guide the search.
+
+Measured with the ompl 2.0.1 wheel: its nanobind bindings accept a Python subclass of
+ob.Constraint (function and jacobian overridden), ProjectedStateSpace and
+ConstrainedSpaceInformation build and plan with it (a point on a sphere through a slot: found
+in 10 ms, every state on the sphere to 1e-4). OMPL is imported only when sampling is needed.
+"""
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from .carry import Carried
+from .frames import Frames
+from .path import WAYPOINT_SLACK, Rules, SegmentFailed
+
+POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
+PROJECTION_TOLERANCE = 1e-6
+CHECK_RESOLUTION = 0.002
+DELTA = 0.05            # OMPL's step along the manifold (ambient units: rad, m)
+
+
+class _Coordinates:
+    """Ambient vector <-> configuration, and the tangent map of the ambient coordinates."""
+
+    def __init__(self, system, q_ref):
+        model = system.model
+        self.system, self.q_ref = system, q_ref.copy()
+        self.actuated_q = np.array([model.joints[j].idx_q for e in system.entities.values()
+                                    for _, j in e.actuated_joints], int)
+        self.actuated_v = np.array([model.joints[j].idx_v for e in system.entities.values()
+                                    for _, j in e.actuated_joints], int)
+        self.free = []   # (idx_q, idx_v, reference rotation)
+        for entity in system.entities.values():
+            if entity.root_joint_id:
+                joint = model.joints[entity.root_joint_id]
+                placement = pin.XYZQUATToSE3(q_ref[joint.idx_q:joint.idx_q + 7])
+                self.free.append((joint.idx_q, joint.idx_v, placement.rotation.copy()))
+        self.n = len(self.actuated_q) + 6 * len(self.free)
+
+    def to_q(self, x) -> np.ndarray:
+        x = np.asarray(x, float)
+        q = self.q_ref.copy()
+        k = len(self.actuated_q)
+        q[self.actuated_q] = x[:k]
+        for idx_q, _idx_v, rotation in self.free:
+            position, w = x[k:k + 3], x[k + 3:k + 6]
+            k += 6
+            placement = pin.SE3(rotation @ pin.exp3(w), position)
+            q[idx_q:idx_q + 7] = pin.SE3ToXYZQUAT(placement)
+        return q
+
+    def from_q(self, q) -> np.ndarray:
+        x = np.empty(self.n)
+        k = len(self.actuated_q)
+        x[:k] = q[self.actuated_q]
+        for idx_q, _idx_v, rotation in self.free:
+            placement = pin.XYZQUATToSE3(q[idx_q:idx_q + 7])
+            x[k:k + 3] = placement.translation
+            x[k + 3:k + 6] = pin.log3(rotation.T @ placement.rotation)
+            k += 6
+        return x
+
+    def tangent_map(self, x, q) -> np.ndarray:
+        """d(tangent of q)/d(ambient x) (nv x n)."""
+        nv = self.system.model.nv
+        out = np.zeros((nv, self.n))
+        k = len(self.actuated_q)
+        out[self.actuated_v, np.arange(k)] = 1.0
+        for idx_q, idx_v, _rotation in self.free:
+            placement = pin.XYZQUATToSE3(q[idx_q:idx_q + 7])
+            out[idx_v:idx_v + 3, k:k + 3] = placement.rotation.T      # local linear velocity
+            out[idx_v + 3:idx_v + 6, k + 3:k + 6] = pin.Jexp3(x[k + 3:k + 6])
+            k += 6
+        return out
+
+
+class ManifoldSampler:
+    def __init__(self, system, projector):
+        self.system, self.projector = system, projector
+
+    def plan(self, planner, builder, start, goal, t, options, deadline) -> list:
+        """The transition's waypoints with its main segment planned by OMPL."""
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        ou.setLogLevel(ou.LOG_NONE) if hasattr(ou, "setLogLevel") else None
+        held = [self.system.contacts[c] for c in t["held"]]
+        ends = planner.segment_ends(builder, start, goal, t, options)
+        q_from, q_to = ends["from"], ends["to"]
+        main = ends["main"]
+        attached = Carried(self.system, main.held, main.locations, q_from, q_to)
+        if attached.chain is not None:
+            coordinates = attached
+            space = ob.RealVectorStateSpace(coordinates.n)
+            low = self.system.model.lowerPositionLimit[attached.idx_q]
+            high = self.system.model.upperPositionLimit[attached.idx_q]
+        else:
+            coordinates = _Coordinates(self.system, q_from)
+            space = ob.RealVectorStateSpace(coordinates.n)
+            low, high = self._bounds(coordinates, q_from, q_to)
+        bounds = ob.RealVectorBounds(coordinates.n)
+        for i in range(coordinates.n):
+            bounds.setLow(i, float(low[i]))
+            bounds.setHigh(i, float(high[i]))
+        space.setBounds(bounds)
+        if attached.chain is not None:
+            self.kind = "joint space, free bodies attached"
+            manifold = space
+            information = ob.SpaceInformation(space)
+        else:
+            self.kind = "projected on the held contacts"
+            constraint = _HeldConstraint(self.system, main, coordinates, ob.Constraint)
+            manifold = ob.ProjectedStateSpace(space, constraint)
+            manifold.setDelta(DELTA)
+            information = ob.ConstrainedSpaceInformation(manifold)
+        # OMPL checks the states along each edge at this fraction of the space's extent: fine
+        # enough that the edges it accepts pass the swept check of the rebuilt path
+        information.setStateValidityCheckingResolution(CHECK_RESOLUTION)
+        setup = og.SimpleSetup(information)
+        checker = _Validity(builder, main, coordinates)
+        setup.setStateValidityChecker(checker)
+        start_state, goal_state = manifold.allocState(), manifold.allocState()
+        for state, q in ((start_state, q_from), (goal_state, q_to)):
+            values = coordinates.from_q(q).tolist()
+            if attached.chain is not None:
+                state[0:coordinates.n] = values
+            else:
+                state.copy(values)
+        setup.setStartAndGoalStates(start_state, goal_state)
+        setup.setPlanner(og.RRTConnect(information))
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0.05:
+            raise SegmentFailed("sampling: no time left in the motion's budget")
+        t0 = time.perf_counter()
+        solved = setup.solve(0.7 * remaining)
+        self.last_solve_s = time.perf_counter() - t0
+        if not solved or not setup.haveExactSolutionPath():
+            raise SegmentFailed(f"sampling: OMPL's RRT-Connect ({self.kind}) found no path in "
+                                f"{0.7 * remaining:.2f} s ({checker.calls} states checked)")
+        if deadline - time.perf_counter() > 0.2:
+            setup.simplifySolution(min(0.5, 0.2 * (deadline - time.perf_counter())))
+        self.last_simplify_s = time.perf_counter() - t0 - self.last_solve_s
+        path = setup.getSolutionPath()
+        self.last_states = path.getStateCount()
+        configurations = [coordinates.to_q([path.getState(i)[k] for k in range(coordinates.n)])
+                          for i in range(path.getStateCount())]
+        configurations[0], configurations[-1] = q_from, q_to
+        points = ends["before"]
+        main.carried = attached.chain is not None
+        for a, b in zip(configurations, configurations[1:]):
+            piece = builder.build(main, a, b, first=points[-1] if points else None)
+            points = planner._join(points, piece)
+        if ends["approach"] is not None:
+            points = planner._join(points, builder.build(ends["approach"], q_to, goal.q,
+                                                         first=points[-1]))
+        return points
+
+    def _bounds(self, coordinates, q_from, q_to):
+        model = self.system.model
+        k = len(coordinates.actuated_q)
+        low = np.empty(coordinates.n)
+        high = np.empty(coordinates.n)
+        low[:k] = model.lowerPositionLimit[coordinates.actuated_q]
+        high[:k] = model.upperPositionLimit[coordinates.actuated_q]
+        for idx_q, _idx_v, _rotation in coordinates.free:
+            a, b = q_from[idx_q:idx_q + 3], q_to[idx_q:idx_q + 3]
+            low[k:k + 3] = np.minimum(a, b) - POSITION_ROOM
+            high[k:k + 3] = np.maximum(a, b) + POSITION_ROOM
+            low[k + 3:k + 6], high[k + 3:k + 6] = -np.pi, np.pi
+            k += 6
+        return low, high
+
+
+def _HeldConstraint(system, rules: Rules, coordinates, base_class):
+    """An ob.Constraint (a subclass made here, so that OMPL is imported only when used)."""
+
+    class HeldConstraint(base_class):
+        def __init__(self):
+            held = rules.constraints(system, 0.0)
+            super().__init__(coordinates.n, max(held.size, 1), PROJECTION_TOLERANCE)
+            self.held = held
+
+        def function(self, x, out):
+            if not self.held.size:
+                out[:] = 0.0
+                return
+            q = coordinates.to_q(x)
+            pin.framesForwardKinematics(system.model, system.data, q)
+            out[:] = self.held.values(system.data.oMf)
+
+        def jacobian(self, x, out):
+            q = coordinates.to_q(x)
+            _, jac = self.held.residual(Frames(system, q))
+            out[:, :] = jac @ coordinates.tangent_map(x, q) if len(jac) else 0.0
+
+    return HeldConstraint()
+
+
+class _Validity:
+    """OMPL's state validity: joint limits (the bounds), the margin, the force LP."""
+
+    def __init__(self, builder, rules, coordinates):
+        self.builder, self.rules, self.coordinates = builder, rules, coordinates
+        self.calls = 0
+
+    def __call__(self, state) -> bool:
+        self.calls += 1
+        if time.perf_counter() > self.builder.deadline:
+            return False
+        x = [state[k] for k in range(self.coordinates.n)]
+        q = self.coordinates.to_q(x)
+        frames = Frames(self.builder.system, q)
+        sweep, rules = self.builder.sweep, self.rules
+        floor = self.builder.margin - WAYPOINT_SLACK
+        lower = sweep.lower_bounds(frames, rules.pairs, floor)
+        if len(lower) and float(np.min(lower)) < floor:
+            return False
+        margin, _, _ = self.builder.stability.check(frames, rules.load, self.builder._guess)
+        return margin is not None and margin >= 0.0
