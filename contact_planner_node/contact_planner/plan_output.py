@@ -15,7 +15,10 @@ from pathlib import Path
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
+
+from . import motion_output
 
 from .recording import PlanRecorder, topics
 from .recording.topics import rclpy_qos
@@ -32,6 +35,10 @@ STREAMS = {
     # deeper than the module's defaults: the end of a plan draws all its postures at once
     "markers": (MarkerArray, topics.MARKER_ARRAY, dict(topics.MARKERS_QOS, depth=100)),
     "joint_states": (JointState, topics.JOINT_STATE, dict(topics.JOINT_STATES_QOS, depth=100)),
+    # the plan's motions, at its end: a JointTrajectory per robot and transition, and the free
+    # bodies' paths as markers (motion_output.py)
+    "trajectories": (JointTrajectory, topics.JOINT_TRAJECTORY, topics.TRAJECTORIES_QOS),
+    "motion_markers": (MarkerArray, topics.MARKER_ARRAY, topics.MOTION_MARKERS_QOS),
 }
 
 
@@ -151,6 +158,21 @@ class PlanSession:
         for index, posture in enumerate(plan.get("postures", []), start=1):
             self._draw(posture["result"],
                        f"{index}: {{{','.join(posture['contacts'])}}} {posture.get('transition') or 'start'}")
+        self._motions(plan)
+
+    def _motions(self, plan):
+        """Each transition's trajectories (one per robot) and the free bodies' paths."""
+        try:
+            trajectories = motion_output.joint_trajectories(plan)
+            markers = motion_output.object_path_markers(
+                plan, stamp=self.outputs.node.get_clock().now().to_msg())
+        except Exception as exc:  # a malformed motion must not stop the plan's output
+            self.outputs.node.get_logger().warning(f"cannot publish the plan's motions: {exc!r}")
+            return
+        for message in trajectories:
+            self._send("trajectories", message)
+        if trajectories:
+            self._send("motion_markers", markers)
 
     # --- plumbing ------------------------------------------------------------------------------
     def _draw(self, result, caption):

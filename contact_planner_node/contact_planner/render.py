@@ -14,6 +14,10 @@ panel on, the object's previous place (dashed). The caption gives the posture's 
 contact set and transition, e.g. ``3: {C2}  transit (−C1)``; the contact added by a transfer
 is labelled ``+C2``, the pad released by a transit is circled and labelled ``−C1``.
 
+When the plan has motions, each panel also shows the motion that led to its posture: the
+object's outline at a few instants (thin, brown) and the path of its origin through every
+waypoint; ``--gif`` then animates the motions between the postures.
+
 matplotlib with the Agg backend (no display needed); ``--gif`` uses Pillow.
 """
 from __future__ import annotations
@@ -26,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .motion_output import frames as motion_frames
+from .motion_output import posed_result, state_at
 from .visualization import PostureVisualizer
 
 __all__ = ["render_storyboard", "storyboard_layout", "StoryboardLayout", "caption",
@@ -58,6 +64,7 @@ POINT_COLOR = "#b00000"
 GOAL_COLOR = "#10a030"
 ADDED_COLOR = "#0a7a20"
 REMOVED_COLOR = "#555555"
+SWEEP_COLOR = "#b05a00"
 
 
 def caption(index: int, posture: dict) -> str:
@@ -169,7 +176,7 @@ def _outline(shape, view) -> np.ndarray:
 
 # --- drawing --------------------------------------------------------------------------------------
 def _draw_view(ax, scene, view, limits, *, previous_object=None, added=None, removed=None,
-               entity_bases=None):
+               entity_bases=None, sweep=None):
     from matplotlib.patches import FancyArrowPatch, Polygon
 
     (x0, x1), (y0, y1) = limits
@@ -191,6 +198,13 @@ def _draw_view(ax, scene, view, limits, *, previous_object=None, added=None, rem
         ax.add_patch(Polygon(_outline(shape, view), closed=True, facecolor=FILL["environment"],
                              edgecolor=EDGE["environment"], lw=0.6, zorder=0.5,
                              alpha=0.45 if view == "top" else 1.0))
+    if sweep:
+        for shape in sweep["outlines"]:
+            ax.add_patch(Polygon(_outline(shape, view), closed=True, fill=False,
+                                 edgecolor=SWEEP_COLOR, lw=0.6, alpha=0.55, zorder=0.8))
+        for path in sweep["paths"]:
+            p = _project(path, view)
+            ax.plot(p[:, 0], p[:, 1], color=SWEEP_COLOR, lw=1.2, zorder=0.85)
     if previous_object:
         for shape in previous_object:
             ax.add_patch(Polygon(_outline(shape, view), closed=True, fill=False,
@@ -282,8 +296,29 @@ def _panel_data(plan: dict, visualizer: PostureVisualizer):
                  if e.get("kind") in ("fixed_robot", "floating_robot")}
         data.append(dict(posture=posture, scene=scene, added=added, removed=removed,
                          previous_object=prev_object, caption=caption(index, posture),
-                         entity_bases=bases))
+                         entity_bases=bases, sweep=_sweep(posture, postures[index - 1]
+                                                          if index else None, visualizer)))
     return scenes, data
+
+
+SWEEP_INSTANTS = 7
+
+
+def _sweep(posture, parent, visualizer):
+    """The motion that led to a posture, for its panel: the object's outline at a few instants
+    and the path of its origin through every waypoint (None without a found motion)."""
+    motion = (posture.get("result") or {}).get("motion")
+    if parent is None or not isinstance(motion, dict) or motion.get("status") != "found":
+        return None
+    duration = float(motion.get("duration_s") or 0.0)
+    outlines = []
+    for i in range(1, SWEEP_INSTANTS - 1):
+        joints, bases = state_at(motion, duration * i / (SWEEP_INSTANTS - 1))
+        scene = visualizer.scene(posed_result(posture["result"], motion, joints, bases))
+        outlines += [s for s in scene.shapes if s.role == "object"]
+    paths = [np.array([p["position"] for p in body["poses"]], float)
+             for body in motion.get("free_bodies") or []]
+    return {"outlines": outlines, "paths": paths, "method": motion.get("method")}
 
 
 def render_storyboard(plan: dict, model_dirs=None, *, title: str | None = None,
@@ -311,7 +346,7 @@ def render_storyboard(plan: dict, model_dirs=None, *, title: str | None = None,
     cell_h = caption_in + layout.top_height_in + 0.08 + layout.back_height_in
     fig_w = left_in + layout.columns * layout.panel_width_in + (layout.columns - 1) * 0.18 + 0.2
     legend_columns = max(2, min(8, int(fig_w // 2.0)))
-    legend_rows = math.ceil(8 / legend_columns)
+    legend_rows = math.ceil(9 / legend_columns)
     footer_in = 0.3 + 0.24 * legend_rows
     fig_h = header_in + layout.rows * cell_h + (layout.rows - 1) * gap_in + footer_in
     fig = Figure(figsize=(fig_w, fig_h), dpi=100, facecolor="white")
@@ -336,7 +371,7 @@ def render_storyboard(plan: dict, model_dirs=None, *, title: str | None = None,
         for ax, view, limits in ((top_ax, "top", top_limits), (back_ax, "back", back_limits)):
             _draw_view(ax, item["scene"], view, limits, previous_object=item["previous_object"],
                        added=item["added"], removed=item["removed"],
-                       entity_bases=item["entity_bases"])
+                       entity_bases=item["entity_bases"], sweep=item["sweep"])
         top_ax.set_title(item["caption"], fontsize=11, fontweight="bold", loc="left", pad=4)
         if column == 0:
             top_ax.set_ylabel("top", fontsize=8, color="#555555")
@@ -355,6 +390,7 @@ def render_storyboard(plan: dict, model_dirs=None, *, title: str | None = None,
         Line2D([], [], ls="none", marker="o", mfc="none", mec=REMOVED_COLOR, ms=9,
                label="pad released"),
         Line2D([], [], ls="none", marker="*", color=GOAL_COLOR, ms=10, label="object goal"),
+        Line2D([], [], color=SWEEP_COLOR, lw=1.2, label="object's motion (path, outlines)"),
     ]
     fig.legend(handles=handles, loc="lower center", ncol=legend_columns, fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, 0.08 / fig_h), handlelength=1.6)
@@ -368,8 +404,11 @@ def write_storyboard(plan: dict, out_png, model_dirs=None, *, title=None, dpi: i
     return layout
 
 
-def write_gif(plan: dict, out_gif, model_dirs=None, *, frame_ms: int = 1200, dpi: int = 90):
-    """An animated GIF: one frame per posture (top and back view side by side)."""
+def write_gif(plan: dict, out_gif, model_dirs=None, *, frame_ms: int = 1200, dpi: int = 90,
+              motion_fps: float = 4.0):
+    """An animated GIF: each posture for frame_ms, and between two postures the motion that
+    joins them (when the plan has motions), `motion_fps` frames per second of motion time
+    (top and back view side by side)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from PIL import Image
@@ -383,31 +422,40 @@ def write_gif(plan: dict, out_gif, model_dirs=None, *, frame_ms: int = 1200, dpi
     scale = min(9.5, max(4.0, 1.9 * width)) / width
     top_w, top_h = width * scale, (top_limits[1][1] - top_limits[1][0]) * scale
     back_h = (back_limits[1][1] - back_limits[1][0]) * scale
-    frames = []
-    for item in data:
+
+    def frame(scene, title, item=None):
         fig_w, fig_h = 2 * top_w + 0.6, max(top_h, back_h) + 0.8
         fig = Figure(figsize=(fig_w, fig_h), dpi=dpi, facecolor="white")
         canvas = FigureCanvasAgg(fig)
         ax_top = fig.add_axes([0.2 / fig_w, 0.2 / fig_h, top_w / fig_w, top_h / fig_h])
         ax_back = fig.add_axes([(0.4 + top_w) / fig_w, 0.2 / fig_h, top_w / fig_w,
                                 back_h / fig_h])
-        _draw_view(ax_top, item["scene"], "top", top_limits,
-                   previous_object=item["previous_object"], added=item["added"],
-                   removed=item["removed"])
-        _draw_view(ax_back, item["scene"], "back", back_limits,
-                   previous_object=item["previous_object"], added=item["added"],
-                   removed=item["removed"], entity_bases=item["entity_bases"])
-        fig.text(0.5, 1 - 0.3 / fig_h, item["caption"], ha="center", va="center", fontsize=12,
+        extra = {} if item is None else dict(previous_object=item["previous_object"],
+                                             added=item["added"], removed=item["removed"])
+        _draw_view(ax_top, scene, "top", top_limits, **extra)
+        _draw_view(ax_back, scene, "back", back_limits,
+                   entity_bases=None if item is None else item["entity_bases"], **extra)
+        fig.text(0.5, 1 - 0.3 / fig_h, title, ha="center", va="center", fontsize=12,
                  fontweight="bold")
         canvas.draw()
-        rgba = np.asarray(canvas.buffer_rgba())
-        frames.append(Image.fromarray(rgba[:, :, :3].copy()))
-    size = frames[0].size
-    frames = [f if f.size == size else f.resize(size) for f in frames]
+        return Image.fromarray(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
+
+    motions = {}
+    for k, _t, result, title in motion_frames(plan, motion_fps, max_frames_per_motion=40):
+        motions.setdefault(k, []).append((visualizer.scene(result), title))
+    images, durations = [], []
+    for index, item in enumerate(data):
+        for scene, title in motions.get(index, [])[1:-1]:
+            images.append(frame(scene, title))
+            durations.append(int(1000 / motion_fps))
+        images.append(frame(item["scene"], item["caption"], item))
+        durations.append(frame_ms)
+    size = images[0].size
+    images = [f if f.size == size else f.resize(size) for f in images]
     Path(out_gif).parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(out_gif, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0,
+    images[0].save(out_gif, save_all=True, append_images=images[1:], duration=durations, loop=0,
                    optimize=True)
-    return len(frames)
+    return len(images)
 
 
 def main(argv=None) -> int:

@@ -10,6 +10,12 @@ message, until every topic has a subscriber (it goes on after S with whatever is
 At the end the reliable publishers are given up to ``--ack-timeout`` seconds to have every
 message acknowledged, then the program exits 0; with ``--loop`` it starts again. SIGINT or
 SIGTERM stops it cleanly (exit 0).
+
+Motions: when the bag's plan carries motions (docs/contracts.md, "Motions"), each is then
+played in time, after the recorded messages: the robots' joint states and the scene's markers
+(on /contact_planner/joint_states and /contact_planner/markers) move along every transition's
+trajectory at ``--motion-fps`` frames per second of motion time, divided by ``--rate``.
+``--no-motions`` leaves them out.
 """
 from __future__ import annotations
 
@@ -64,6 +70,13 @@ def _parse_args(argv):
     parser.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
                         help="at the end, wait up to S s for reliable deliveries (default 5)")
     parser.add_argument("--node-name", default="contact_planner_replay")
+    parser.add_argument("--no-motions", action="store_true",
+                        help="do not play the plan's motions after the recorded messages")
+    parser.add_argument("--motion-fps", type=float, default=20.0,
+                        help="frames per second of motion time when playing motions (default 20)")
+    parser.add_argument("--model-dir", action="append", dest="model_dirs",
+                        help="model directory for drawing the motions (default: the "
+                             "repository's config/)")
     args, ros_args = parser.parse_known_args(argv)
     if args.rate <= 0:
         parser.error("--rate must be > 0")
@@ -81,7 +94,17 @@ def main(argv=None) -> int:
         missing = sorted(set(args.topics) - set(channels))
         if missing:
             print(f"replay: not in the bag: {', '.join(missing)}", file=sys.stderr)
-    if not messages:
+    plan = None
+    if not args.no_motions:
+        from .motion_output import transitions
+        from .recording.reader import load_plan
+        try:
+            plan = load_plan(args.bag)
+        except (OSError, ValueError, LookupError):
+            plan = None
+        if plan is not None and not transitions(plan):
+            plan = None
+    if not messages and plan is None:
         print("replay: nothing to publish", file=sys.stderr)
         return 1
 
@@ -134,6 +157,8 @@ def main(argv=None) -> int:
                     break
                 publishers[topic].publish(data)
                 published += 1
+            if plan is not None and not stop.is_set():
+                published += _play_motions(node, publishers, plan, args, stop)
             if not args.loop:
                 break
         if not stop.is_set():
@@ -146,6 +171,40 @@ def main(argv=None) -> int:
             signal.signal(s, handler)
     print(f"replay: published {published} messages on {len(channels)} topics")
     return 0
+
+
+def _play_motions(node, publishers, plan, args, stop) -> int:
+    """Publish joint states and markers along every motion of the plan, in (scaled) time."""
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+
+    from .motion_output import frames
+    from .recording import topics
+    from .recording.topics import rclpy_qos
+    from .visualization import PostureVisualizer
+
+    for topic, cls, qos in ((topics.MARKERS, MarkerArray, topics.MARKERS_QOS),
+                            (topics.JOINT_STATES, JointState, topics.JOINT_STATES_QOS)):
+        if topic not in publishers:
+            publishers[topic] = node.create_publisher(cls, topic, rclpy_qos(qos))
+    visualizer = PostureVisualizer(args.model_dirs)
+    sent, clock_start, last_k = 0, time.monotonic(), None
+    offset = 0.0
+    for k, t, result, caption in frames(plan, args.motion_fps):
+        if k != last_k:   # the next motion starts after the previous one's end
+            offset = 0.0 if last_k is None else offset_end
+            last_k = k
+        offset_end = offset + t
+        delay = clock_start + offset_end / args.rate - time.monotonic()
+        if delay > 0 and stop.wait(delay):
+            break
+        stamp = node.get_clock().now().to_msg()
+        publishers[topics.MARKERS].publish(visualizer.marker_array(result, stamp=stamp,
+                                                                   caption=caption))
+        for state in visualizer.joint_states(result, stamp=stamp):
+            publishers[topics.JOINT_STATES].publish(state)
+        sent += 1
+    return sent
 
 
 if __name__ == "__main__":

@@ -10,13 +10,16 @@ PLAN = "/contact_planner/plan"                      # std_msgs/msg/String (plan 
 MARKERS = "/contact_planner/markers"                # visualization_msgs/msg/MarkerArray
 JOINT_STATES = "/contact_planner/joint_states"      # sensor_msgs/msg/JointState
 POSTURE_RESULTS = "/contact_planner/posture_results"  # std_msgs/msg/String (posture result JSON)
+TRAJECTORIES = "/contact_planner/trajectories"      # trajectory_msgs/msg/JointTrajectory
+MOTION_MARKERS = "/contact_planner/motion_markers"  # visualization_msgs/msg/MarkerArray
 
 STRING = "std_msgs/msg/String"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"
+JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 
 TYPES = {EVENTS: STRING, PLAN: STRING, MARKERS: MARKER_ARRAY, JOINT_STATES: JOINT_STATE,
-         POSTURE_RESULTS: STRING}
+         POSTURE_RESULTS: STRING, TRAJECTORIES: JOINT_TRAJECTORY, MOTION_MARKERS: MARKER_ARRAY}
 
 # Suggested publisher QoS (the node's own constants win where they exist: record what you offer).
 EVENTS_QOS = {"history": "keep_last", "depth": 1000, "reliability": "reliable",
@@ -29,7 +32,11 @@ JOINT_STATES_QOS = {"history": "keep_last", "depth": 10, "reliability": "reliabl
                     "durability": "volatile"}
 POSTURE_RESULTS_QOS = {"history": "keep_last", "depth": 100, "reliability": "reliable",
                        "durability": "volatile"}
-QOS = {EVENTS: EVENTS_QOS, PLAN: PLAN_QOS, MARKERS: MARKERS_QOS, JOINT_STATES: JOINT_STATES_QOS,
+# every robot's trajectory of every transition of a plan, published at the plan's end
+TRAJECTORIES_QOS = {"history": "keep_last", "depth": 100, "reliability": "reliable",
+                    "durability": "volatile"}
+MOTION_MARKERS_QOS = MARKERS_QOS
+QOS = {TRAJECTORIES: TRAJECTORIES_QOS, MOTION_MARKERS: MOTION_MARKERS_QOS, EVENTS: EVENTS_QOS, PLAN: PLAN_QOS, MARKERS: MARKERS_QOS, JOINT_STATES: JOINT_STATES_QOS,
        POSTURE_RESULTS: POSTURE_RESULTS_QOS}
 
 
