@@ -98,7 +98,10 @@ def fmt_event(event) -> str | None:
             change = f" {event['transition']} ({sign}{event['changed_contact']})"
         status = event["status"]
         metric = (f" metric {event['metric']:.4g}" if event.get("metric") is not None else "")
-        reason = f" out of reach: {event['reason']}" if event.get("reason") else ""
+        reason = ""
+        if event.get("reason"):
+            reason = (f" {event['reason']}" if status == "motion_not_found"
+                      else f" out of reach: {event['reason']}")
         return (f"{t}   {status:<10} {fmt_posture(event['contacts']):<10}{change}{metric} "
                 f"({event['solve_time_s']:.2f} s){reason}")
     if kind == "node_expanded":
@@ -134,7 +137,7 @@ def _object_name(plan):
 def plan_table(plan) -> str:
     obj = _object_name(plan)
     header = f"{'#':>2}  {'contacts':<10} {'transition':<16} {'metric':>10} {'cumulative':>11}"
-    header += f"  {obj + ' position (m)' if obj else ''}"
+    header += f"  {obj + ' position (m)' if obj else '':<26}  motion from the previous posture"
     lines = [header, "-" * len(header)]
     for index, posture in enumerate(plan["postures"], start=1):
         transition = "start"
@@ -144,10 +147,23 @@ def plan_table(plan) -> str:
         where = ""
         if obj:
             x, y, z = posture["result"]["entities"][obj]["base"]["position"]
-            where = f"  ({x:6.3f}, {y:6.3f}, {z:6.3f})"
+            where = f"({x:6.3f}, {y:6.3f}, {z:6.3f})"
         lines.append(f"{index:>2}  {fmt_posture(posture['contacts']):<10} {transition:<16} "
-                     f"{posture['metric']:>10.4g} {posture['cumulative_cost']:>11.4g}{where}")
+                     f"{posture['metric']:>10.4g} {posture['cumulative_cost']:>11.4g}  "
+                     f"{where:<26}  {_motion_text(posture)}".rstrip())
     return "\n".join(lines)
+
+
+def _motion_text(posture) -> str:
+    motion = (posture.get("result") or {}).get("motion")
+    if not isinstance(motion, dict):
+        return ""
+    if motion.get("status") != "found":
+        return "not found"
+    checks = motion.get("checks") or {}
+    return (f"{motion['method']}, {motion['duration_s']:.1f} s, {len(motion['waypoints'])} "
+            f"waypoints, >= {1e3 * (checks.get('min_distance') or 0):.0f} mm clear "
+            f"(computed in {motion['compute_time_s']:.2f} s)")
 
 
 def statistics_text(plan) -> str:
@@ -156,6 +172,7 @@ def statistics_text(plan) -> str:
     return (f"{s['nodes_expanded']} nodes expanded, {s['postures_solved']} postures solved "
             f"({s['feasible']} feasible, {s['infeasible']} infeasible, {rate:.1f}/s), "
             f"{s['backtracks']} backtracks, peak {s['peak_stored_nodes']} stored nodes, "
+            f"{s.get('motions_not_found', 0)} children refused for want of a motion, "
             f"{s['wall_time_s']:.2f} s")
 
 

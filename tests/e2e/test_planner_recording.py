@@ -28,7 +28,9 @@ from tests.support.ros_harness import (contact_planner_process, posture_generato
 
 PLAN_SERVICE = "/contact_planner/plan_contacts"
 RECORDED_TOPICS = (topics.EVENTS, topics.PLAN, topics.MARKERS, topics.JOINT_STATES,
-                   topics.POSTURE_RESULTS)
+                   topics.POSTURE_RESULTS, topics.TRAJECTORIES, topics.MOTION_MARKERS)
+# published only at the end of a plan with motions (the warm-up plan has none)
+MOTION_TOPICS = (topics.TRAJECTORIES, topics.MOTION_MARKERS)
 
 
 class RawCollector:
@@ -53,9 +55,10 @@ class RawCollector:
 def message_class(type_name):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
+    from trajectory_msgs.msg import JointTrajectory
     from visualization_msgs.msg import MarkerArray
     return {topics.STRING: String, topics.MARKER_ARRAY: MarkerArray,
-            topics.JOINT_STATE: JointState}[type_name]
+            topics.JOINT_STATE: JointState, topics.JOINT_TRAJECTORY: JointTrajectory}[type_name]
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +94,7 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
     plan(ros_client, {"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 1},
                       "request_id": "record-warm-up"})
     deadline = time.monotonic() + 60
-    while not all(c.snapshot() for c in collectors.values()):
+    while not all(c.snapshot() for t, c in collectors.items() if t not in MOTION_TOPICS):
         assert time.monotonic() < deadline, "planner topics never reached the subscriber"
         time.sleep(0.05)
     for collector in collectors.values():
@@ -127,6 +130,8 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
             assert deserialize_message(in_bag, msg_type) == deserialize_message(received, msg_type)
     assert len(recorded[topics.EVENTS]) >= 5 and len(recorded[topics.PLAN]) == 1
     assert recorded[topics.MARKERS] and recorded[topics.JOINT_STATES]
+    # one JointTrajectory per robot and transition (S1: one robot, two transitions)
+    assert len(recorded[topics.TRAJECTORIES]) == 2 and len(recorded[topics.MOTION_MARKERS]) == 1
     assert load_plan(path)["postures"] == result["postures"]
     for collector in collectors.values():
         ros_client.node.destroy_subscription(collector.subscription)

@@ -427,6 +427,13 @@ def _check_stability(v, tol, scene, contacts, load, where):
             ub_rhs.append(mu * cos_half * share)
     if not eq_rows and not ub_rows:
         return None
+    if nf == 0:   # no contact carries anything: only what gravity alone leaves must hold
+        unbalanced = [r for r in eq_rhs if abs(r) > 1e-9]
+        over = [r for r in ub_rhs if r < -tol["stability"]]
+        if unbalanced or over:
+            v.append(f"[stability] {where}: no contact carries the load, and gravity alone "
+                     "leaves a free body out of equilibrium or a joint beyond its effort")
+        return None
     res = linprog(np.zeros(nf), A_ub=np.array(ub_rows) if ub_rows else None,
                   b_ub=np.array(ub_rhs) + tol["stability"] if ub_rows else None,
                   A_eq=np.array(eq_rows) if eq_rows else None,

@@ -41,6 +41,7 @@ class Rules:
     load_at_end: tuple | None = None    # ... at s = 1 (None: as load)
     stiffness: np.ndarray | None = None  # per tangent dof, the projection's weight (projection.py)
     carried: bool = False              # interpolate the robots' joints, free bodies carried (carry.py)
+    spacing: float | None = None       # waypoint spacing (m) if not the options' (lift segments)
 
     def constraints(self, system, s: float) -> HeldContacts:
         contacts = list(self.held)
@@ -97,10 +98,18 @@ class SegmentBuilder:
         point.drift = held.drift(frames)
         return point
 
+    def exact(self, rules: Rules, q, s: float) -> Waypoint:
+        """A segment's end as it is (not projected again): the two postures are the motion's
+        first and last points exactly, held contacts within the posture solver's tolerance."""
+        frames = Frames(self.system, q)
+        point = Waypoint(q, frames, rules.phase, s)
+        point.drift = rules.constraints(self.system, s).drift(frames)
+        return point
+
     def densify(self, rules: Rules, q_from, q_to, points: list) -> list:
         """Waypoints until no collision item moves more than `spacing` between two (measured:
         its centre's displacement plus its turn times its bounding radius)."""
-        spacing = self.options.spacing
+        spacing = rules.spacing or self.options.spacing
         out = [points[0]]
         stack = list(reversed(points[1:]))
         while stack:
@@ -126,8 +135,8 @@ class SegmentBuilder:
         if first is not None:   # the previous segment's last waypoint, as this one's s = 0
             start = Waypoint(first.q, first.frames, rules.phase, 0.0, drift=first.drift)
         else:
-            start = self.waypoint(rules, q_from, q_to, 0.0)
-        end = self.waypoint(rules, q_from, q_to, 1.0)
+            start = self.exact(rules, q_from, 0.0)
+        end = self.exact(rules, q_to, 1.0)
         points = self.densify(rules, q_from, q_to, [start, end])
         for point in points:
             self.check_waypoint(rules, point)

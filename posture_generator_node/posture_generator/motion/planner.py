@@ -25,6 +25,10 @@ from .sweep import SweptCollisions
 from .trajectory import motion_json
 
 FREE_BODY_STIFFNESS = 1e4
+# m between the waypoints of an approach or a retreat: the joints' straight line between two
+# of them keeps the pad within a tenth of a millimetre of the line along the normal (1 mm at
+# 5 cm: the chord of the arm's arc)
+LIFT_SPACING = 0.01
 LOCATION_MATCH = 1e-6   # m, rad: a contact common to both postures must be at one location
 
 
@@ -123,7 +127,8 @@ class MotionPlanner:
             retreat = Rules("retreat", held, loc, contact, (0.0, d),
                             self._side_dofs(contact, t["held"]),
                             self._pairs(held_ids + (contact.id,)), held_ids,
-                            load_at_start=held_ids + (contact.id,))
+                            load_at_start=held_ids + (contact.id,),
+                            spacing=min(options.spacing, LIFT_SPACING))
             q_from = self._lifted(start.q, retreat, 1.0, builder.margin)
             before = builder.build(retreat, start.q, q_from)
         q_to, approach = goal.q, None
@@ -132,7 +137,8 @@ class MotionPlanner:
             approach = Rules("approach", held, loc, contact, (d, 0.0),
                              self._side_dofs(contact, t["held"]),
                              self._pairs(held_ids + (contact.id,)), held_ids,
-                             load_at_end=held_ids + (contact.id,))
+                             load_at_end=held_ids + (contact.id,),
+                             spacing=min(options.spacing, LIFT_SPACING))
             q_to = self._lifted(goal.q, approach, 0.0, builder.margin)
         main = Rules(t["kind"], held, loc, pairs=self._pairs(held_ids), load=held_ids,
                      load_at_start=None if before else tuple(start.contacts),

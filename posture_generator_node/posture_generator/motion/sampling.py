@@ -27,8 +27,28 @@ from .path import WAYPOINT_SLACK, Rules, SegmentFailed
 
 POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
 PROJECTION_TOLERANCE = 1e-6
-CHECK_RESOLUTION = 0.002
+CHECK_RESOLUTION = 0.004
+CLEARANCE = 0.002       # m beyond the margin, for OMPL's states away from the ends
+FADE = 0.2              # ambient distance (rad, m) from an end over which it fades in
+SHORTCUT_ROUNDS = 3
+SHORTCUT_STEPS = 10
 DELTA = 0.05            # OMPL's step along the manifold (ambient units: rad, m)
+
+
+_SEEDED = False
+SEED = 16
+
+
+def _quiet_and_seeded():
+    """OMPL without its log lines, and with a fixed seed (set once per process, before its
+    first random number): a process plans the same motions from the same requests."""
+    global _SEEDED
+    from ompl import util as ou
+    if hasattr(ou, "setLogLevel"):
+        ou.setLogLevel(ou.LOG_NONE)
+    if not _SEEDED:
+        ou.RNG.setSeed(SEED)
+        _SEEDED = True
 
 
 class _Coordinates:
@@ -94,9 +114,7 @@ class ManifoldSampler:
         """The transition's waypoints with its main segment planned by OMPL."""
         from ompl import base as ob
         from ompl import geometric as og
-        from ompl import util as ou
-
-        ou.setLogLevel(ou.LOG_NONE) if hasattr(ou, "setLogLevel") else None
+        _quiet_and_seeded()
         held = [self.system.contacts[c] for c in t["held"]]
         ends = planner.segment_ends(builder, start, goal, t, options)
         q_from, q_to = ends["from"], ends["to"]
@@ -130,7 +148,8 @@ class ManifoldSampler:
         # enough that the edges it accepts pass the swept check of the rebuilt path
         information.setStateValidityCheckingResolution(CHECK_RESOLUTION)
         setup = og.SimpleSetup(information)
-        checker = _Validity(builder, main, coordinates)
+        checker = _Validity(builder, main, coordinates,
+                            [coordinates.from_q(q_from), coordinates.from_q(q_to)])
         setup.setStateValidityChecker(checker)
         start_state, goal_state = manifold.allocState(), manifold.allocState()
         for state, q in ((start_state, q_from), (goal_state, q_to)):
@@ -150,10 +169,15 @@ class ManifoldSampler:
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"sampling: OMPL's RRT-Connect ({self.kind}) found no path in "
                                 f"{0.7 * remaining:.2f} s ({checker.calls} states checked)")
-        if deadline - time.perf_counter() > 0.2:
-            setup.simplifySolution(min(0.5, 0.2 * (deadline - time.perf_counter())))
-        self.last_simplify_s = time.perf_counter() - t0 - self.last_solve_s
         path = setup.getSolutionPath()
+        # Shorten the path: OMPL's shortcutting, a few bounded rounds (its time-limited
+        # simplify overran its limit by seconds here: each round checks many edges)
+        simplifier = setup.getPathSimplifier()
+        for _ in range(SHORTCUT_ROUNDS):
+            if deadline - time.perf_counter() < 0.3 or path.getStateCount() <= 2:
+                break
+            simplifier.reduceVertices(path, SHORTCUT_STEPS)
+        self.last_simplify_s = time.perf_counter() - t0 - self.last_solve_s
         self.last_states = path.getStateCount()
         configurations = [coordinates.to_q([path.getState(i)[k] for k in range(coordinates.n)])
                           for i in range(path.getStateCount())]
@@ -210,23 +234,27 @@ def _HeldConstraint(system, rules: Rules, coordinates, base_class):
 
 
 class _Validity:
-    """OMPL's state validity: joint limits (the bounds), the margin, the force LP."""
+    """OMPL's state validity: joint limits (the bounds) and the margin. Stability is left to
+    the rebuilt path's force LP at every waypoint (it never bound on the scenarios, and the
+    LP would double the cost of a state)."""
 
-    def __init__(self, builder, rules, coordinates):
+    def __init__(self, builder, rules, coordinates, ends):
         self.builder, self.rules, self.coordinates = builder, rules, coordinates
+        self.ends = [np.asarray(e, float) for e in ends]
         self.calls = 0
 
     def __call__(self, state) -> bool:
         self.calls += 1
         if time.perf_counter() > self.builder.deadline:
             return False
-        x = [state[k] for k in range(self.coordinates.n)]
+        x = np.array([state[k] for k in range(self.coordinates.n)])
         q = self.coordinates.to_q(x)
         frames = Frames(self.builder.system, q)
         sweep, rules = self.builder.sweep, self.rules
-        floor = self.builder.margin - WAYPOINT_SLACK
+        # States keep CLEARANCE beyond the margin, so that the edges OMPL checks at its
+        # resolution also pass the swept check of the rebuilt path; near the two ends (which
+        # may sit at the margin) the extra clearance fades out.
+        near_end = min(float(np.linalg.norm(x - e)) for e in self.ends)
+        floor = self.builder.margin - WAYPOINT_SLACK + CLEARANCE * min(1.0, near_end / FADE)
         lower = sweep.lower_bounds(frames, rules.pairs, floor)
-        if len(lower) and float(np.min(lower)) < floor:
-            return False
-        margin, _, _ = self.builder.stability.check(frames, rules.load, self.builder._guess)
-        return margin is not None and margin >= 0.0
+        return not (len(lower) and float(np.min(lower)) < floor)

@@ -104,7 +104,7 @@ def motion_json(system, start, goal, transition, waypoints, method, attempts, op
             "trajectories": robot_trajectories(system, waypoints, times),
             "free_bodies": [{"entity": n, "poses": [p[n] for p in poses]} for n in free_bodies],
             "waypoints": [{"time_from_start": float(t), "phase": w.phase,
-                           "contacts": list(w.load),
+                           "contacts": sorted(w.load),
                            "forces": {cid: f.tolist() for cid, f in w.forces.items()},
                            "stability_margin": w.margin,
                            "min_distance": _finite(w.distance),

@@ -1,0 +1,380 @@
+"""Motions between the postures of a plan (issue 16, "What it must show").
+
+Plans are made with the planner core and the posture service core (no ROS: the node's code
+path for a SolvePosture request, motion included), and every motion is checked by
+tests/support/verify_motion.py, which shares no code with the product and resamples each motion
+at 1 cm of body-point motion: held contacts within 1 mm, a force LP at every sample, distances
+at least the margin, joint and velocity limits, the approach and retreat along the normal.
+"""
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from contact_planner.core.search import plan
+from contact_planner.planning_service import PlanningService
+from posture_generator.service_core import PostureService
+from tests.support.verify_motion import verify_motion
+from tests.support.verify_posture import validate_json
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "config"
+SCENARIOS = CONFIG / "scenarios"
+THESIS_AND_HANDOVER = ["seed_s1_one_platform", "seed_s2_two_platforms", "seed_s3_swapped",
+                       "panda_ur5_box_handover"]
+WALL_URDF = """<?xml version="1.0"?>
+<robot name="wall">
+  <link name="wall">
+    <collision><geometry><box size="{x} {y} {z}"/></geometry></collision>
+  </link>
+</robot>
+"""
+
+
+class ServiceSolver:
+    """The planner's PostureSolver over the posture service core (JSON in, JSON out)."""
+
+    def __init__(self, model_dirs, scenario_dirs=(SCENARIOS,)):
+        self.service = PostureService([str(d) for d in model_dirs], [str(d) for d in scenario_dirs])
+        self.requests = []
+
+    def solve_many(self, requests):
+        results = []
+        for request in requests:
+            self.requests.append(request)
+            ok, code, message, text = self.service.handle(json.dumps(request))
+            assert ok, f"{code}: {message}"
+            results.append(json.loads(text))
+        return results
+
+
+def make_plan(request: dict, model_dirs=(CONFIG,), events=None):
+    service = PlanningService([str(d) for d in model_dirs], [str(SCENARIOS)])
+    solver = ServiceSolver(model_dirs)
+    problem = service.prepare(json.dumps(request))
+    return plan(problem, solver, events), solver
+
+
+def scenario_of(name):
+    return yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+
+
+def assert_motions_valid(result_plan, scenario, model_dirs=(CONFIG,)):
+    postures = result_plan["postures"]
+    for parent, child in zip(postures, postures[1:]):
+        motion = child["result"].get("motion")
+        assert motion is not None, f"no motion to {child['contacts']}"
+        assert motion["status"] == "found", motion["message"]
+        violations = verify_motion(motion, parent["result"], child["result"], scenario,
+                                   model_dirs)
+        assert not violations, (f"motion {parent['contacts']} -> {child['contacts']}:\n  "
+                                + "\n  ".join(violations))
+
+
+_PLANS: dict = {}
+
+
+def planned(name):
+    if name not in _PLANS:
+        _PLANS[name] = make_plan({"scenario": name, "strategy": "greedy"})[0]
+    return _PLANS[name]
+
+
+@pytest.mark.parametrize("name", THESIS_AND_HANDOVER)
+def test_every_motion_of_the_plan_is_verified(name):
+    result = planned(name)
+    assert result["status"] == "goal_reached", result["message"]
+    validate_json(result, "plan")
+    assert_motions_valid(result, scenario_of(name))
+    for posture in result["postures"][1:]:
+        motion = posture["result"]["motion"]
+        # per robot, the shape of trajectory_msgs/JointTrajectory; the ends are the postures
+        for trajectory in motion["trajectories"]:
+            entity = posture["result"]["entities"][trajectory["entity"]]
+            assert trajectory["joint_names"] == list(entity["joints"])
+            assert trajectory["points"][-1]["positions"] == pytest.approx(
+                list(entity["joints"].values()), abs=1e-9)
+            assert trajectory["points"][0]["velocities"] == [0.0] * len(trajectory["joint_names"])
+        assert motion["checks"]["max_contact_drift"] <= 1e-3
+        assert motion["checks"]["min_stability_margin"] >= 0.0
+
+
+def test_transfer_approaches_and_transit_retreats_along_the_normal():
+    result = planned("seed_s1_one_platform")
+    phases = [[w["phase"] for w in p["result"]["motion"]["waypoints"]]
+              for p in result["postures"][1:]]
+    transfer, transit = phases
+    assert transfer[-1] == "approach" and "approach" not in transfer[:transfer.index("approach")]
+    assert transit[0] == "retreat" and "transit" in transit
+    # the made contact carries the load only at the end, the broken one only at the start
+    made = result["postures"][1]["result"]["motion"]
+    assert made["waypoints"][-1]["contacts"] == ["C1", "C2"]
+    assert all(w["contacts"] == ["C1"] for w in made["waypoints"][:-1])
+    broken = result["postures"][2]["result"]["motion"]
+    assert broken["waypoints"][0]["contacts"] == ["C1", "C2"]
+    assert all(w["contacts"] == ["C2"] for w in broken["waypoints"][1:])
+
+
+def test_the_verifier_finds_tampered_motions():
+    result = planned("seed_s1_one_platform")
+    parent, child = result["postures"][0]["result"], result["postures"][1]["result"]
+    scenario = scenario_of("seed_s1_one_platform")
+    motion = child["motion"]
+    middle = len(motion["waypoints"]) // 2
+
+    bent = copy.deepcopy(motion)   # a held arm's joint moved, the object left where it was
+    points = next(t for t in bent["trajectories"] if t["entity"] == "platform")["points"]
+    points[middle]["positions"][1] += 0.05
+    assert any(v.startswith("[contact]") for v in verify_motion(bent, parent, child, scenario,
+                                                                 [CONFIG]))
+
+    hurried = copy.deepcopy(motion)   # ten times faster than the velocity limits allow
+    for trajectory in hurried["trajectories"]:
+        for point in trajectory["points"]:
+            t = point["time_from_start"]["sec"] + 1e-9 * point["time_from_start"]["nanosec"]
+            t /= 10.0
+            point["time_from_start"] = {"sec": int(t), "nanosec": int((t - int(t)) * 1e9)}
+    assert any(v.startswith("[velocity]") for v in verify_motion(hurried, parent, child,
+                                                                 scenario, [CONFIG]))
+
+    dropped = copy.deepcopy(motion)   # nothing holds the stick in the middle of the motion
+    for waypoint in dropped["waypoints"][middle - 1:middle + 2]:
+        waypoint["contacts"] = []
+    assert any(v.startswith("[stability]") for v in verify_motion(dropped, parent, child,
+                                                                  scenario, [CONFIG]))
+
+
+WALL_SIZE = 0.2
+NLP_REACH = 0.17   # m: beyond the posture NLP's reach for collision pairs (0.15 m plus the
+                   # margin), so that postures away from a wall solve as without it
+
+
+def _system(scenario, model_dirs=(CONFIG,)):
+    from posture_generator.core import ModelLibrary, System
+    return System(scenario, ModelLibrary(list(model_dirs), [SCENARIOS]))
+
+
+def _configurations(system, motion, rows):
+    """The configurations of a motion's waypoints `rows` (from its trajectories and poses)."""
+    from posture_generator.motion import PostureState
+    out = []
+    for w in rows:
+        entities = {t["entity"]: {"joints": dict(zip(t["joint_names"], t["points"][w]["positions"]))}
+                    for t in motion["trajectories"]}
+        for body in motion["free_bodies"]:
+            entities.setdefault(body["entity"], {})["base"] = body["poses"][w]
+        out.append(PostureState.from_result(system, {"entities": entities, "contacts": []}).q)
+    return out
+
+
+def _wall_place(system, keep_clear, passing, clearance):
+    """Where a WALL_SIZE cube is at least `clearance` from every movable item in the
+    configurations `keep_clear`, at the place of a movable item in one of `passing` (the
+    farthest such place), or None."""
+    import coal
+    from posture_generator.motion.frames import Frames
+
+    def _transform(placement):   # a copy: the placements live in the Frames' own storage
+        return coal.Transform3s(np.array(placement.rotation), np.array(placement.translation))
+
+    placed = []
+    for q in keep_clear:   # world-fixed items never meet a wall: their pairs are not checked
+        frames = Frames(system, q)
+        placed += [(g.shape, _transform(frames.geometry_placements[n]))
+                   for n, g in enumerate(system.geometries) if g.joint_id]
+    cube = coal.Box(WALL_SIZE, WALL_SIZE, WALL_SIZE)
+    request = coal.DistanceRequest()
+
+    def distance(at, shape, other):   # a fresh result: coal keeps the smallest one it saw
+        return coal.distance(cube, at, shape, other, request, coal.DistanceResult())
+
+    best, where = -np.inf, None
+    for q in passing:
+        frames = Frames(system, q)
+        for n, g in enumerate(system.geometries):
+            if not g.joint_id:
+                continue
+            placement = frames.geometry_placements[n]
+            for offset in _inner_points(g.shape):
+                point = placement.translation + placement.rotation @ offset
+                at = coal.Transform3s(np.eye(3), point)
+                gap = min(distance(at, shape, other) for shape, other in placed)
+                if gap > best:
+                    best, where = gap, point
+    return where if best >= clearance else None
+
+
+def _inner_points(shape):
+    """Points inside a collision shape, in its frame: its centre and towards its ends along
+    each axis (a stick's ends, a capsule's caps)."""
+    import coal
+    if isinstance(shape, coal.Box):
+        half = 0.8 * np.asarray(shape.halfSide)
+        return [np.zeros(3)] + [sign * half[i] * np.eye(3)[i] for i in range(3) for sign in (1, -1)]
+    if isinstance(shape, coal.Capsule):
+        return [np.zeros(3), np.array([0, 0, shape.halfLength]), np.array([0, 0, -shape.halfLength])]
+    return [np.zeros(3)]
+
+
+def _with_wall(tmp_path, name, position):
+    (tmp_path / "environment").mkdir(exist_ok=True)
+    (tmp_path / "environment" / "wall.urdf").write_text(
+        WALL_URDF.format(x=WALL_SIZE, y=WALL_SIZE, z=WALL_SIZE))
+    scenario = scenario_of(name)
+    scenario["name"] = f"{name}_walled"
+    scenario["entities"]["wall"] = {"kind": "environment", "model": "environment/wall.urdf",
+                                    "base": {"position": [float(v) for v in position],
+                                             "quaternion": [0.0, 0.0, 0.0, 1.0]}}
+    return scenario
+
+
+def test_a_wall_across_the_direct_path_is_not_gone_through(tmp_path):
+    """Two configurations holding the stick (waypoints of a planned motion) joined by the
+    direct path; a wall put across that path, clear of both: the direct path now fails on the
+    wall, and with sampling any motion found goes around it (verified with the wall)."""
+    from posture_generator.motion import MotionOptions, MotionPlanner, PostureState
+
+    name = "seed_s1_one_platform"
+    free_plan = planned(name)
+    child = free_plan["postures"][1]["result"]
+    motion = child["motion"]
+    system = _system(scenario_of(name))
+    rows = [len(motion["waypoints"]) // 5, 3 * len(motion["waypoints"]) // 5]
+    ends = _configurations(system, motion, rows)
+    held = [c for c in free_plan["postures"][0]["result"]["contacts"]]
+    posture = lambda q: {"entities": _entities(system, q), "contacts": held}   # noqa: E731
+    start, goal = (PostureState.from_result(system, posture(q)) for q in ends)
+    free = MotionPlanner(system).plan(start, goal, MotionOptions(sampling=False))
+    assert free["status"] == "found", free["message"]
+    passing = _configurations(system, free, range(1, len(free["waypoints"]) - 1))
+    position = _wall_place(system, ends, passing, system.margin + 0.01)
+    assert position is not None, "no place for a wall"
+    scenario = _with_wall(tmp_path, name, position)
+    walled = _system(scenario, (CONFIG, tmp_path))
+    planner = MotionPlanner(walled)
+    start, goal = (PostureState.from_result(walled, posture(q)) for q in ends)
+    results = [_result_with_wall(child, posture(q), scenario) for q in ends]
+    blocked = planner.plan(start, goal, MotionOptions(sampling=False))
+    if blocked["status"] == "found":   # the other straight path (free bodies led) went around
+        assert not verify_motion(blocked, *results, scenario, [CONFIG, tmp_path],
+                                 check_schema=False)
+        assert any("wall/wall" in a["message"] for a in blocked["attempts"]) or \
+            blocked["waypoints"] != free["waypoints"]
+    else:
+        assert any("wall/wall" in a["message"] for a in blocked["attempts"]), blocked["attempts"]
+    around = planner.plan(start, goal, MotionOptions(time_limit_s=10.0))
+    if around["status"] == "found":
+        assert not verify_motion(around, *results, scenario, [CONFIG, tmp_path],
+                                 check_schema=False)
+
+
+def _result_with_wall(child, posture, scenario):
+    """A result-like posture (what verify_motion reads) of `posture`, the wall among its
+    entities."""
+    entities = {n: {**child["entities"][n], **e} for n, e in posture["entities"].items()}
+    entities["wall"] = {"kind": "environment", "model": "environment/wall.urdf",
+                        "base": scenario["entities"]["wall"]["base"], "joints": {},
+                        "torques": {}}
+    return {**posture, "gravity": child["gravity"], "collision": child["collision"],
+            "entities": entities}
+
+
+def _entities(system, q):
+    from posture_generator.core.spatial import se3_to_pose
+    import pinocchio as pin
+    out = {}
+    for name, entity in system.entities.items():
+        spec = {"joints": {j: float(q[system.model.joints[i].idx_q])
+                           for j, i in entity.actuated_joints}}
+        if entity.root_joint_id:
+            idx = system.model.joints[entity.root_joint_id].idx_q
+            spec["base"] = se3_to_pose(pin.XYZQUATToSE3(q[idx:idx + 7]))
+        out[name] = spec
+    return out
+
+
+def test_a_transition_without_a_motion_makes_the_planner_look_elsewhere(tmp_path):
+    """The planner with a wall across the path of one transition's motion (clear of the
+    postures): every motion it keeps is clear of the wall (verified), and either it went
+    around the wall or the child was refused (counted) and the plan ended no_plan."""
+    name = "seed_s1_one_platform"
+    free_plan = planned(name)
+    system = _system(scenario_of(name))
+    postures = free_plan["postures"]
+    keep = [PostureState_q(system, p["result"]) for p in postures]
+    passing = []
+    for p in postures[1:]:
+        motion = p["result"]["motion"]
+        passing += _configurations(system, motion, range(1, len(motion["waypoints"]) - 1, 3))
+    position = _wall_place(system, keep, passing, NLP_REACH)
+    assert position is not None, "no place for a wall"
+    scenario = _with_wall(tmp_path, name, position)
+    model_dirs = (CONFIG, tmp_path)
+    events = []
+    walled, _ = make_plan({"system": scenario, "strategy": "greedy",
+                           "motion_options": {"time_limit_s": 6.0}}, model_dirs, events.append)
+    assert [p["contacts"] for p in walled["postures"][:1]] == [["C1"]]
+    assert_motions_valid(walled, scenario, model_dirs)
+    refused = [e for e in events if e["kind"] == "child_solved"
+               and e["status"] == "motion_not_found"]
+    assert walled["statistics"]["motions_not_found"] == len(refused)
+    if walled["status"] != "goal_reached":
+        assert walled["status"] == "no_plan" and refused, walled["message"]
+
+
+def PostureState_q(system, result):
+    from posture_generator.motion import PostureState
+    return PostureState.from_result(system, result).q
+
+
+def test_without_sampling_a_transition_the_direct_path_cannot_do_is_refused():
+    """With the direct path alone, a transition it cannot do (S1's hand-over: the straight
+    path brushes the floor) makes the child refused, counted, and the plan ends no_plan."""
+    events = []
+    result, _ = make_plan({"scenario": "seed_s1_one_platform",
+                           "motion_options": {"sampling": False}}, events=events.append)
+    refused = [e for e in events if e["kind"] == "child_solved"
+               and e["status"] == "motion_not_found"]
+    if result["status"] == "goal_reached":   # the direct path sufficed after all: all verified
+        assert_motions_valid(result, scenario_of("seed_s1_one_platform"))
+        return
+    assert result["status"] == "no_plan" and refused
+    assert result["statistics"]["motions_not_found"] == len(refused)
+    assert all(e["reason"].startswith("no motion found") for e in refused)
+
+
+def test_motions_can_be_switched_off():
+    result, solver = make_plan({"scenario": "seed_s1_one_platform", "motions": False})
+    assert result["status"] == "goal_reached"
+    assert all("motion" not in r for r in solver.requests)
+    assert all("motion" not in p["result"] for p in result["postures"])
+    assert result["statistics"]["motions_not_found"] == 0
+
+
+def test_child_requests_carry_the_parent_posture_and_the_options():
+    _, solver = make_plan({"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 3},
+                           "motion_options": {"approach_distance": 0.03}})
+    children = solver.requests[1:]
+    assert children and all(r["motion"]["options"] == {"approach_distance": 0.03}
+                            for r in children)
+    first = children[0]["motion"]["from"]
+    assert [c["id"] for c in first["contacts"]] == ["C1"]
+    assert set(first["entities"]) == {"platform", "stick", "floor"}
+
+
+@pytest.mark.parametrize("options, field", [
+    ({"approach_distance": -1}, "motion_options/approach_distance"),
+    ({"warp": 1}, "motion_options"),
+])
+def test_bad_motion_options_are_refused(options, field):
+    from posture_generator.core import RequestError
+    service = PlanningService([str(CONFIG)], [str(SCENARIOS)])
+    with pytest.raises(RequestError) as caught:
+        service.prepare(json.dumps({"scenario": "seed_s1_one_platform",
+                                    "motion_options": options}))
+    assert caught.value.field.startswith(field)
