@@ -5,7 +5,8 @@
     ros2 run posture_generator posture_generator_node --ros-args --params-file ...
 
 Offers ``~/solve_posture`` (contact_planning_interfaces/srv/SolvePosture; with the default node
-name: /posture_generator/solve_posture) and publishes every result on ``~/solutions``
+name: /posture_generator/solve_posture), ``~/plan_motion`` (contact_planning_interfaces/srv/
+PlanMotion: the motion between two given postures, docs/contracts.md "Motions") and publishes every result on ``~/solutions``
 (std_msgs/String, JSON; /posture_generator/solutions). Both names are private, so a second
 instance started with ``-r __node:=posture_generator_2`` serves /posture_generator_2/solve_posture
 (the ``service_name`` / ``solutions_topic`` parameters and ordinary remapping also work).
@@ -47,7 +48,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from contact_planning_interfaces.srv import SolvePosture
+from contact_planning_interfaces.srv import PlanMotion, SolvePosture
 
 from .core.limits import Limits
 from .service_core import (DEFAULT_CACHE_SIZE, DEFAULT_MAX_REQUEST_BYTES,
@@ -140,6 +141,9 @@ class PostureGeneratorNode(Node):
         self._unpublished = collections.deque()
         self._publish_later = self.create_guard_condition(self._publish_pending)
         self._service = self.create_service(SolvePosture, service_name, self._on_request)
+        # a motion between any two postures of a scenario (docs/contracts.md, "Motions")
+        self._motion_service = self.create_service(PlanMotion, "~/plan_motion",
+                                                   self._on_motion_request)
         self.get_logger().info(
             f"serving {self._service.service_name}, publishing {self._publisher.topic_name}; "
             f"models {self.model_dirs}, scenarios {self.scenario_dirs} "
@@ -167,6 +171,14 @@ class PostureGeneratorNode(Node):
             self.get_logger().error(f"{code}: {message}")
         else:
             self.get_logger().warning(f"request refused: {code}: {message}")
+        return response
+
+    def _on_motion_request(self, request, response):
+        success, code, message, motion_json = self.core.handle_motion(request.request_json)
+        response.success, response.error_code = success, code
+        response.message, response.motion_json = message, motion_json
+        if not success:
+            self.get_logger().warning(f"motion request refused: {code}: {message}")
         return response
 
     def _publish_pending(self):

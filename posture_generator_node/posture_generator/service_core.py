@@ -294,12 +294,45 @@ class PostureService:
                             f"max_solve_time_s = {self.max_solve_time_s:g} s)")
             return True, "", message, text
 
-    def _motion(self, system, request, result) -> dict:
-        """The motion from the request's `motion.from` posture to the solved one."""
-        spec = request["motion"]
+    def handle_motion(self, request_json):
+        """PlanMotion: (success, error_code, message, motion_json) for two postures."""
+        with self._lock:
+            try:
+                request = parse_json_request(request_json, self.max_request_bytes,
+                                             field="request_json",
+                                             max_depth=self.limits.max_json_depth)
+                validate(request, "plan_motion_request")
+                for side in ("from", "to"):   # a whole result may be given: its own motion
+                    request[side].pop("motion", None)   # is not read (nor its nanoseconds)
+                check_values(request)
+                contacts = sorted({c["id"] for side in ("from", "to")
+                                   for c in request[side]["contacts"]})
+                system = self._generator_for({**request, "contacts": contacts}).system
+                planner = self._motion_planner(system)
+                options = MotionOptions.from_dict(request.get("options"), "options")
+                start = PostureState.from_result(system, request["from"], "from")
+                goal = PostureState.from_result(system, request["to"], "to")
+                motion = planner.plan(start, goal, options)
+                text = self._dump_result(motion)
+            except RequestError as exc:
+                self.stats["refused"] += 1
+                return False, exc.code, _message(exc), ""
+            except Exception as exc:  # never let a request crash the node
+                _log.error("internal error while planning a motion:\n%s", traceback.format_exc())
+                return (False, errors.INTERNAL_ERROR,
+                        _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
+            return True, "", f"motion {motion['status']}: {motion['message']}", text
+
+    def _motion_planner(self, system) -> MotionPlanner:
         planner = self._motion_planners.get(system)
         if planner is None:
             planner = self._motion_planners[system] = MotionPlanner(system)
+        return planner
+
+    def _motion(self, system, request, result) -> dict:
+        """The motion from the request's `motion.from` posture to the solved one."""
+        spec = request["motion"]
+        planner = self._motion_planner(system)
         options = MotionOptions.from_dict(spec.get("options"), "motion/options")
         start = PostureState.from_result(system, spec["from"], "motion/from")
         goal = PostureState.from_result(system, result, "result")

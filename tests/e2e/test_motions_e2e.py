@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner.recording import topics
-from contact_planning_interfaces.srv import PlanContacts, SolvePosture
+from contact_planning_interfaces.srv import PlanContacts, PlanMotion, SolvePosture
 from tests.support.ros_harness import (contact_planner_process, node_env,  # noqa: F401
                                        posture_generator_process, qos, ros_client, ros_log_dir,
                                        started)
@@ -102,6 +102,20 @@ def test_the_bag_holds_every_transitions_trajectories(s2_plan):
     stamp = first["points"][-1]["time_from_start"]
     assert (message.points[-1].time_from_start.sec,
             message.points[-1].time_from_start.nanosec) == (stamp["sec"], stamp["nanosec"])
+
+
+def test_the_generator_plans_a_motion_on_request(s2_plan, ros_client):
+    """/posture_generator/plan_motion: the motion between two postures of the plan."""
+    first, second = (p["result"] for p in s2_plan["postures"][3:5])
+    response = ros_client.call(PlanMotion, "/posture_generator/plan_motion", PlanMotion.Request(
+        request_json=json.dumps({"scenario": "seed_s2_two_platforms", "from": first,
+                                 "to": second})), timeout=120)
+    assert response.success, response.message
+    motion = json.loads(response.motion_json)
+    assert motion["status"] == "found" and motion["broken"] == "C2"
+    bad = ros_client.call(PlanMotion, "/posture_generator/plan_motion", PlanMotion.Request(
+        request_json="{"), timeout=60)
+    assert not bad.success and bad.error_code == "INVALID_JSON"
 
 
 def test_replay_publishes_the_trajectories_and_plays_the_motions(s2_plan, ros_client,

@@ -378,3 +378,38 @@ def test_bad_motion_options_are_refused(options, field):
         service.prepare(json.dumps({"scenario": "seed_s1_one_platform",
                                     "motion_options": options}))
     assert caught.value.field.startswith(field)
+
+
+def test_a_motion_on_request_between_two_postures():
+    """The PlanMotion service's core: the motion between two given postures (here a plan's
+    hand-over and its last posture), verified; bad requests are refused naming the field."""
+    result = planned("seed_s1_one_platform")
+    parent, child = result["postures"][1]["result"], result["postures"][2]["result"]
+    service = PostureService([str(CONFIG)], [str(SCENARIOS)])
+    ok, code, message, text = service.handle_motion(json.dumps(
+        {"scenario": "seed_s1_one_platform", "from": parent, "to": child,
+         "options": {"approach_distance": 0.04}}))
+    assert ok, (code, message)
+    motion = json.loads(text)
+    assert message.startswith("motion found")
+    validate_json(motion, "motion")
+    assert motion["options"]["approach_distance"] == 0.04
+    assert not verify_motion(motion, parent, child, scenario_of("seed_s1_one_platform"), [CONFIG])
+    # the same posture twice: a motion that stays put
+    ok, code, message, text = service.handle_motion(json.dumps(
+        {"scenario": "seed_s1_one_platform", "from": child, "to": child}))
+    assert ok and json.loads(text)["transition"] == "move"
+    # two contacts changed at once
+    first = result["postures"][0]["result"]
+    ok, code, message, _ = service.handle_motion(json.dumps(
+        {"scenario": "seed_s1_one_platform", "from": first, "to": child}))
+    assert not ok and code == "SCHEMA_VIOLATION" and message.startswith("to/contacts")
+    # a held contact at another place
+    moved = copy.deepcopy(child)
+    moved["contacts"][0]["location"]["x"] += 0.05
+    ok, code, message, _ = service.handle_motion(json.dumps(
+        {"scenario": "seed_s1_one_platform", "from": parent, "to": moved}))
+    assert not ok and "cannot slide" in message
+    ok, code, message, _ = service.handle_motion(json.dumps({"scenario": "seed_s1_one_platform",
+                                                             "from": parent}))
+    assert not ok and code == "SCHEMA_VIOLATION"

@@ -11,7 +11,9 @@ makes or breaks at most one:
 The load is carried by the held contacts throughout (and by C at the waypoint where it still
 or already touches). See path.py for how a segment is built and checked.
 """
+import logging
 import time
+import traceback
 
 import numpy as np
 
@@ -24,6 +26,7 @@ from .stability import StabilityCheck
 from .sweep import SweptCollisions
 from .trajectory import motion_json
 
+_log = logging.getLogger(__name__)
 FREE_BODY_STIFFNESS = 1e4
 # m between the waypoints of an approach or a retreat: the joints' straight line between two
 # of them keeps the pad within a tenth of a millimetre of the line along the normal (1 mm at
@@ -65,17 +68,23 @@ class MotionPlanner:
                                  options, deadline)
         attempts = []
         waypoints, method = None, None
-        try:
-            waypoints = self._direct(builder, start, goal, transition, options)
-            method = "direct"
-        except SegmentFailed as exc:
-            attempts.append({"method": "direct", "message": str(exc)})
-        if waypoints is None and options.sampling and time.perf_counter() < deadline:
+        methods = [("direct", lambda: self._direct(builder, start, goal, transition, options))]
+        if options.sampling:
+            methods.append(("sampling", lambda: self._sampling(builder, start, goal, transition,
+                                                              options, deadline)))
+        for name, run in methods:
+            if time.perf_counter() >= deadline:
+                attempts.append({"method": name, "message": "the motion's time budget ran out"})
+                break
             try:
-                waypoints = self._sampling(builder, start, goal, transition, options, deadline)
-                method = "sampling"
+                waypoints, method = run(), name
+                break
             except SegmentFailed as exc:
-                attempts.append({"method": "sampling", "message": str(exc)})
+                attempts.append({"method": name, "message": str(exc)})
+            except Exception as exc:   # a defect here must refuse the child, not fail the plan
+                _log.error("motion planner failure (%s):\n%s", name, traceback.format_exc())
+                attempts.append({"method": name,
+                                 "message": f"internal error: {type(exc).__name__}: {exc}"})
         return motion_json(self.system, start, goal, transition, waypoints, method, attempts,
                            options, margin, time.perf_counter() - started)
 
