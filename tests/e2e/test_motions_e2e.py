@@ -106,7 +106,10 @@ def test_the_bag_holds_every_transitions_trajectories(s2_plan):
 
 def test_the_generator_plans_a_motion_on_request(s2_plan, ros_client):
     """/posture_generator/plan_motion: the motion between two postures of the plan."""
-    first, second = (p["result"] for p in s2_plan["postures"][3:5])
+    # what a motion needs of each posture: its entities and contacts (the results' own motions
+    # would make the request larger than the node's max_request_bytes)
+    first, second = ({"entities": p["result"]["entities"], "contacts": p["result"]["contacts"]}
+                     for p in s2_plan["postures"][3:5])
     response = ros_client.call(PlanMotion, "/posture_generator/plan_motion", PlanMotion.Request(
         request_json=json.dumps({"scenario": "seed_s2_two_platforms", "from": first,
                                  "to": second})), timeout=120)

@@ -186,9 +186,16 @@ def verify_motion(motion: dict, parent: dict, child: dict, scenario: dict, model
             return v
     free = {b["entity"]: b["poses"] for b in motion["free_bodies"]}
 
+    # a robot without a trajectory keeps its joints: the same in both postures
+    still = {name: dict(entity.get("joints") or {}) for name, entity in parent["entities"].items()
+             if name not in trajectories and entity.get("joints")}
+    for name, joints in still.items():
+        if child["entities"][name].get("joints") != joints:
+            v.append(f"[ends] {name} has no trajectory but its joints differ between the postures")
+
     def joints_at(k):
-        return {e: dict(zip(t["joint_names"], t["points"][k]["positions"]))
-                for e, t in trajectories.items()}
+        return {**still, **{e: dict(zip(t["joint_names"], t["points"][k]["positions"]))
+                            for e, t in trajectories.items()}}
 
     def bases_at(k):
         return {e: (np.asarray(p[k]["position"], float), np.asarray(p[k]["quaternion"], float))

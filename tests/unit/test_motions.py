@@ -159,13 +159,17 @@ def _system(scenario, model_dirs=(CONFIG,)):
     return System(scenario, ModelLibrary(list(model_dirs), [SCENARIOS]))
 
 
-def _configurations(system, motion, rows):
-    """The configurations of a motion's waypoints `rows` (from its trajectories and poses)."""
+def _configurations(system, motion, rows, base):
+    """The configurations of a motion's waypoints `rows` (from its trajectories and poses; the
+    robots without a trajectory as in the posture result `base`)."""
     from posture_generator.motion import PostureState
     out = []
     for w in rows:
-        entities = {t["entity"]: {"joints": dict(zip(t["joint_names"], t["points"][w]["positions"]))}
-                    for t in motion["trajectories"]}
+        entities = {n: {"joints": dict(e.get("joints") or {})}
+                    for n, e in base["entities"].items()}
+        for t in motion["trajectories"]:
+            entities[t["entity"]] = {"joints": dict(zip(t["joint_names"],
+                                                        t["points"][w]["positions"]))}
         for body in motion["free_bodies"]:
             entities.setdefault(body["entity"], {})["base"] = body["poses"][w]
         out.append(PostureState.from_result(system, {"entities": entities, "contacts": []}).q)
@@ -245,13 +249,13 @@ def test_a_wall_across_the_direct_path_is_not_gone_through(tmp_path):
     motion = child["motion"]
     system = _system(scenario_of(name))
     rows = [len(motion["waypoints"]) // 5, 3 * len(motion["waypoints"]) // 5]
-    ends = _configurations(system, motion, rows)
+    ends = _configurations(system, motion, rows, child)
     held = [c for c in free_plan["postures"][0]["result"]["contacts"]]
     posture = lambda q: {"entities": _entities(system, q), "contacts": held}   # noqa: E731
     start, goal = (PostureState.from_result(system, posture(q)) for q in ends)
     free = MotionPlanner(system).plan(start, goal, MotionOptions(sampling=False))
     assert free["status"] == "found", free["message"]
-    passing = _configurations(system, free, range(1, len(free["waypoints"]) - 1))
+    passing = _configurations(system, free, range(1, len(free["waypoints"]) - 1), child)
     position = _wall_place(system, ends, passing, system.margin + 0.01)
     assert position is not None, "no place for a wall"
     scenario = _with_wall(tmp_path, name, position)
@@ -310,7 +314,8 @@ def test_a_transition_without_a_motion_makes_the_planner_look_elsewhere(tmp_path
     passing = []
     for p in postures[1:]:
         motion = p["result"]["motion"]
-        passing += _configurations(system, motion, range(1, len(motion["waypoints"]) - 1, 3))
+        passing += _configurations(system, motion, range(1, len(motion["waypoints"]) - 1, 3),
+                                   p["result"])
     position = _wall_place(system, keep, passing, NLP_REACH)
     assert position is not None, "no place for a wall"
     scenario = _with_wall(tmp_path, name, position)

@@ -22,6 +22,7 @@ class Frames:
         self._frames = data.oMf.copy()
         self.frame_placements = self._frames.tolist()
         self._geometry = None
+        self._centres = self._rotations = None
 
     def frame(self, frame_id: int) -> pin.SE3:
         return self.frame_placements[frame_id]
@@ -43,6 +44,20 @@ class Frames:
             self._vector = system.geometry_data.oMg.copy()
             self._geometry = self._vector.tolist()
         return self._geometry
+
+    @property
+    def centres(self) -> np.ndarray:
+        """Every collision item's world position (n x 3), by System.geometries index."""
+        if self._centres is None:
+            self._centres = np.array([t.translation for t in self.geometry_placements])
+        return self._centres
+
+    @property
+    def rotations(self) -> np.ndarray:
+        """Every collision item's world orientation (n x 3 x 3)."""
+        if self._rotations is None:
+            self._rotations = np.array([t.rotation for t in self.geometry_placements])
+        return self._rotations
 
     def gravity_torque(self) -> np.ndarray:
         system = self.system

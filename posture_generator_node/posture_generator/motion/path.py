@@ -18,6 +18,7 @@ from .carry import Carried
 from .frames import Frames
 from .held import HeldContacts
 
+REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
 WAYPOINT_SLACK = 1e-5      # m: a waypoint's distance may fall short of the margin by this
                            # (the posture solver's own feasibility tolerance)
@@ -42,6 +43,7 @@ class Rules:
     stiffness: np.ndarray | None = None  # per tangent dof, the projection's weight (projection.py)
     carried: bool = False              # interpolate the robots' joints, free bodies carried (carry.py)
     spacing: float | None = None       # waypoint spacing (m) if not the options' (lift segments)
+    repair: bool = False               # push pairs closer than the margin plus REPAIR_CLEARANCE away
 
     def constraints(self, system, s: float) -> HeldContacts:
         contacts = list(self.held)
@@ -94,9 +96,24 @@ class SegmentBuilder:
             raise SegmentFailed(f"{rules.phase}: the held contacts cannot be kept at "
                                 f"{100 * s:.0f} % of the way (no projection converged: a joint "
                                 "limit or the arms' reach)")
+        if rules.repair:
+            q, frames = self._repaired(rules, held, q, frames)
+            if q is None:
+                raise SegmentFailed(f"{rules.phase}: at {100 * s:.0f} % of the way the pairs "
+                                    "that come too close cannot be pushed away")
         point = Waypoint(q, frames, rules.phase, s)
         point.drift = held.drift(frames)
         return point
+
+    def _repaired(self, rules, held, q, frames):
+        """The waypoint moved off the pairs closer than the margin plus REPAIR_CLEARANCE (a
+        Gauss-Newton step that keeps the held contacts): a straight path that grazes the floor
+        or a link near one of its ends bends around it."""
+        lower = self.sweep.lower_bounds(frames, rules.pairs, self.margin + REPAIR_CLEARANCE)
+        if not len(lower) or float(np.min(lower)) >= self.margin + REPAIR_CLEARANCE - 1e-4:
+            return q, frames
+        return self.projector.clear(q, held, rules.pairs, self.margin, rules.movable,
+                                    rules.stiffness, clearance=REPAIR_CLEARANCE)
 
     def exact(self, rules: Rules, q, s: float) -> Waypoint:
         """A segment's end as it is (not projected again): the two postures are the motion's
@@ -156,7 +173,7 @@ class SegmentBuilder:
                                 f"of the way on {{{', '.join(point.load) or 'no contact'}}}: {what}")
         point.margin, point.forces, point.torques = margin, forces, torques
         self._guess = forces
-        reach = self.margin + 4.0 * self.options.spacing
+        reach = self.margin + 2.5 * self.options.spacing
         point.lower = self.sweep.lower_bounds(point.frames, rules.pairs, reach)
         if len(point.lower):
             row = int(np.argmin(point.lower))
@@ -177,7 +194,7 @@ class SegmentBuilder:
         return points
 
     def _check_chord(self, rules, q_a, q_b, lower_a, lower_b, rows, depth, prev, nxt):
-        pairs = [rules.pairs[r] for r in rows]
+        pairs = self.sweep.index(rules.pairs)[rows]
         bounds = self.sweep.motion_bounds(q_a, q_b)
         failing = self.sweep.uncleared(pairs, lower_a, lower_b, bounds, self.margin)
         if not len(failing):
@@ -190,7 +207,7 @@ class SegmentBuilder:
         self._check_time()
         q_mid = self.sweep.chord(q_a, q_b, 0.5)
         frames = Frames(self.system, q_mid)
-        lower_mid = self.sweep.lower_bounds(frames, [rules.pairs[r] for r in rows], np.inf)
+        lower_mid = self.sweep.lower_bounds(frames, self.sweep.index(rules.pairs)[rows], np.inf)
         worst = int(np.argmin(lower_mid))
         if lower_mid[worst] < self.margin - WAYPOINT_SLACK:
             raise SegmentFailed(f"{rules.phase}: collision between {100 * prev.s:.1f} % and "

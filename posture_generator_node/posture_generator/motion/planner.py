@@ -157,12 +157,16 @@ class MotionPlanner:
 
     def _direct(self, builder, start, goal, t, options):
         """The straight path: first the robots' joints on a straight line with the free bodies
-        carried, then the free bodies on the straight line between their poses with the
-        robots following (the least change of their joints)."""
+        carried; then the same with every waypoint pushed off the pairs that come closer than
+        the margin (a path that grazes the floor near an end bends around it); then the free
+        bodies on the straight line between their poses with the robots following (the least
+        change of their joints)."""
         ends = self.segment_ends(builder, start, goal, t, options)
         failures = []
-        for carried, stiffness in ((True, None), (False, self.free_body_stiffness)):
-            ends["main"].carried, ends["main"].stiffness = carried, stiffness
+        for carried, repair, stiffness in ((True, False, None), (True, True, None),
+                                           (False, False, self.free_body_stiffness)):
+            main = ends["main"]
+            main.carried, main.repair, main.stiffness = carried, repair, stiffness
             before = ends["before"]
             try:
                 points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
@@ -175,7 +179,7 @@ class MotionPlanner:
                 failures.append(str(exc))
                 if "time budget" in str(exc):
                     break
-        ends["main"].carried, ends["main"].stiffness = False, None
+        ends["main"].carried, ends["main"].repair, ends["main"].stiffness = False, False, None
         raise SegmentFailed("; ".join(dict.fromkeys(failures)))
 
     def _lifted(self, q, rules, s, margin):

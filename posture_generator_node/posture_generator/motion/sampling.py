@@ -28,10 +28,12 @@ from .path import WAYPOINT_SLACK, Rules, SegmentFailed
 POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
 PROJECTION_TOLERANCE = 1e-6
 CHECK_RESOLUTION = 0.004
-CLEARANCE = 0.002       # m beyond the margin, for OMPL's states away from the ends
-FADE = 0.2              # ambient distance (rad, m) from an end over which it fades in
-SHORTCUT_ROUNDS = 3
-SHORTCUT_STEPS = 10
+CLEARANCE = 0.003       # m beyond the margin that OMPL's states keep (validity below)
+ATTEMPTS = 3            # searches per motion, while its budget lasts
+SEARCH_SHARE = 0.7      # of an attempt's share of the budget: the search (the rest: the rebuild)
+SHORTCUT_ROUNDS = 8
+SHORTCUT_STEPS = 20
+SHORTCUT_SHARE = 0.15   # of an attempt's share of the budget, at most, for shortcutting
 DELTA = 0.05            # OMPL's step along the manifold (ambient units: rad, m)
 
 
@@ -111,84 +113,106 @@ class ManifoldSampler:
         self.system, self.projector = system, projector
 
     def plan(self, planner, builder, start, goal, t, options, deadline) -> list:
-        """The transition's waypoints with its main segment planned by OMPL."""
+        """The transition's waypoints with its main segment planned by OMPL: up to ATTEMPTS
+        searches while the budget lasts, the first whose path passes the exact checks wins
+        (OMPL checks edges at a resolution; the rebuilt path is proven clear or refused)."""
+        _quiet_and_seeded()
+        ends = planner.segment_ends(builder, start, goal, t, options)
+        failures = []
+        for attempt in range(ATTEMPTS):
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.05:
+                break
+            try:
+                path = self._search(builder, ends, remaining / (ATTEMPTS - attempt), deadline)
+                return self._rebuild(planner, builder, ends, goal, path)
+            except SegmentFailed as exc:
+                failures.append(str(exc))
+                if "time budget" in str(exc):
+                    break
+        if not failures:
+            raise SegmentFailed("sampling: no time left in the motion's budget")
+        raise SegmentFailed(f"sampling ({len(failures)} searches): "
+                            + "; ".join(dict.fromkeys(failures)))
+
+    def _search(self, builder, ends, budget, deadline) -> list:
+        """One RRT-Connect search and its shortcut: the path's configurations."""
         from ompl import base as ob
         from ompl import geometric as og
-        _quiet_and_seeded()
-        held = [self.system.contacts[c] for c in t["held"]]
-        ends = planner.segment_ends(builder, start, goal, t, options)
-        q_from, q_to = ends["from"], ends["to"]
-        main = ends["main"]
-        attached = Carried(self.system, main.held, main.locations, q_from, q_to)
-        if attached.chain is not None:
-            coordinates = attached
-            space = ob.RealVectorStateSpace(coordinates.n)
-            low = self.system.model.lowerPositionLimit[attached.idx_q]
-            high = self.system.model.upperPositionLimit[attached.idx_q]
+
+        q_from, q_to, main = ends["from"], ends["to"], ends["main"]
+        carried = Carried(self.system, main.held, main.locations, q_from, q_to)
+        if carried.chain is not None:
+            coordinates = carried
+            low = self.system.model.lowerPositionLimit[carried.idx_q]
+            high = self.system.model.upperPositionLimit[carried.idx_q]
         else:
             coordinates = _Coordinates(self.system, q_from)
-            space = ob.RealVectorStateSpace(coordinates.n)
             low, high = self._bounds(coordinates, q_from, q_to)
+        space = ob.RealVectorStateSpace(coordinates.n)
         bounds = ob.RealVectorBounds(coordinates.n)
         for i in range(coordinates.n):
             bounds.setLow(i, float(low[i]))
             bounds.setHigh(i, float(high[i]))
         space.setBounds(bounds)
-        if attached.chain is not None:
-            self.kind = "joint space, free bodies attached"
-            manifold = space
-            information = ob.SpaceInformation(space)
+        if carried.chain is not None:
+            self.kind = "joint space, free bodies carried"
+            manifold, information = space, ob.SpaceInformation(space)
         else:
             self.kind = "projected on the held contacts"
             constraint = _HeldConstraint(self.system, main, coordinates, ob.Constraint)
             manifold = ob.ProjectedStateSpace(space, constraint)
             manifold.setDelta(DELTA)
             information = ob.ConstrainedSpaceInformation(manifold)
-        # OMPL checks the states along each edge at this fraction of the space's extent: fine
-        # enough that the edges it accepts pass the swept check of the rebuilt path
+        # OMPL checks the states along each edge at this fraction of the space's extent
         information.setStateValidityCheckingResolution(CHECK_RESOLUTION)
         setup = og.SimpleSetup(information)
-        checker = _Validity(builder, main, coordinates,
-                            [coordinates.from_q(q_from), coordinates.from_q(q_to)])
+        checker = _Validity(builder, main, coordinates, [q_from, q_to])
         setup.setStateValidityChecker(checker)
         start_state, goal_state = manifold.allocState(), manifold.allocState()
         for state, q in ((start_state, q_from), (goal_state, q_to)):
             values = coordinates.from_q(q).tolist()
-            if attached.chain is not None:
+            if carried.chain is not None:
                 state[0:coordinates.n] = values
             else:
                 state.copy(values)
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
-        remaining = deadline - time.perf_counter()
-        if remaining <= 0.05:
-            raise SegmentFailed("sampling: no time left in the motion's budget")
         t0 = time.perf_counter()
-        solved = setup.solve(0.7 * remaining)
+        solved = setup.solve(budget * SEARCH_SHARE)
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
-            raise SegmentFailed(f"sampling: OMPL's RRT-Connect ({self.kind}) found no path in "
-                                f"{0.7 * remaining:.2f} s ({checker.calls} states checked)")
+            raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
+                                f"{budget * SEARCH_SHARE:.2f} s ({checker.calls} states checked)")
         path = setup.getSolutionPath()
-        # Shorten the path: OMPL's shortcutting, a few bounded rounds (its time-limited
-        # simplify overran its limit by seconds here: each round checks many edges)
+        # Shorten the path: OMPL's shortcutting in bounded rounds (its time-limited simplify
+        # overran its limit by seconds here: each round checks many edges), while it helps
         simplifier = setup.getPathSimplifier()
+        stop = min(deadline - 0.3, time.perf_counter() + SHORTCUT_SHARE * budget)
         for _ in range(SHORTCUT_ROUNDS):
-            if deadline - time.perf_counter() < 0.3 or path.getStateCount() <= 2:
+            if time.perf_counter() > stop or path.getStateCount() <= 2:
                 break
-            simplifier.reduceVertices(path, SHORTCUT_STEPS)
-        self.last_simplify_s = time.perf_counter() - t0 - self.last_solve_s
+            shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
+            shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
+            if not shorter:
+                break
         self.last_states = path.getStateCount()
         configurations = [coordinates.to_q([path.getState(i)[k] for k in range(coordinates.n)])
                           for i in range(path.getStateCount())]
         configurations[0], configurations[-1] = q_from, q_to
+        main.carried = carried.chain is not None
+        return configurations
+
+    def _rebuild(self, planner, builder, ends, goal, configurations) -> list:
+        """The search's path checked as a direct one, gap by gap (path.py), with the
+        transition's retreat before it and its approach after it."""
+        main = ends["main"]
         points = ends["before"]
-        main.carried = attached.chain is not None
         for a, b in zip(configurations, configurations[1:]):
             piece = builder.build(main, a, b, first=points[-1] if points else None)
             points = planner._join(points, piece)
         if ends["approach"] is not None:
-            points = planner._join(points, builder.build(ends["approach"], q_to, goal.q,
+            points = planner._join(points, builder.build(ends["approach"], ends["to"], goal.q,
                                                          first=points[-1]))
         return points
 
@@ -240,21 +264,26 @@ class _Validity:
 
     def __init__(self, builder, rules, coordinates, ends):
         self.builder, self.rules, self.coordinates = builder, rules, coordinates
-        self.ends = [np.asarray(e, float) for e in ends]
+        # per pair, how close a state may bring it: CLEARANCE beyond the margin, or as close
+        # as it is at either end if closer (an end may sit at the margin), so that the edges
+        # OMPL checks at its resolution also pass the swept check of the rebuilt path
+        # (the ends as OMPL's states give them back, less a slack: a state rebuilt from its
+        # coordinates differs from the posture by the posture solver's tolerance)
+        margin = builder.margin
+        floors = [np.minimum(builder.sweep.lower_bounds(
+            Frames(builder.system, coordinates.to_q(coordinates.from_q(q))), rules.pairs,
+            margin + CLEARANCE), margin + CLEARANCE) for q in ends]
+        self.floors = (np.maximum(np.minimum(*floors), margin) - WAYPOINT_SLACK
+                       if rules.pairs else np.zeros(0))
         self.calls = 0
 
     def __call__(self, state) -> bool:
         self.calls += 1
         if time.perf_counter() > self.builder.deadline:
             return False
-        x = np.array([state[k] for k in range(self.coordinates.n)])
+        x = [state[k] for k in range(self.coordinates.n)]
         q = self.coordinates.to_q(x)
         frames = Frames(self.builder.system, q)
-        sweep, rules = self.builder.sweep, self.rules
-        # States keep CLEARANCE beyond the margin, so that the edges OMPL checks at its
-        # resolution also pass the swept check of the rebuilt path; near the two ends (which
-        # may sit at the margin) the extra clearance fades out.
-        near_end = min(float(np.linalg.norm(x - e)) for e in self.ends)
-        floor = self.builder.margin - WAYPOINT_SLACK + CLEARANCE * min(1.0, near_end / FADE)
-        lower = sweep.lower_bounds(frames, rules.pairs, floor)
-        return not (len(lower) and float(np.min(lower)) < floor)
+        lower = self.builder.sweep.lower_bounds(frames, self.rules.pairs,
+                                                self.builder.margin + CLEARANCE)
+        return not np.any(lower < self.floors)

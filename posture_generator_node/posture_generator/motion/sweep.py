@@ -26,6 +26,7 @@ class SweptCollisions:
         self.distances = PairDistances(system)
         self.radii = np.array([g.radius for g in system.geometries])
         self.reach, self.roots = self._reach_bounds()
+        self._indices = {}
         self.free_q = [system.model.joints[e.root_joint_id].idx_q
                        for e in system.entities.values() if e.root_joint_id]
 
@@ -67,6 +68,18 @@ class SweptCollisions:
                 bounds[g] += translation + angle * rho
         return bounds
 
+    def index(self, pairs) -> np.ndarray:
+        """The pairs as an n x 2 array (kept per list: a segment's list is asked for often)."""
+        if isinstance(pairs, np.ndarray):
+            return pairs
+        key = id(pairs)
+        kept = self._indices.get(key)
+        if kept is None or kept[0] is not pairs or len(kept[1]) != len(pairs):
+            kept = self._indices[key] = (pairs, np.asarray(pairs, int).reshape(-1, 2))
+            if len(self._indices) > 64:
+                self._indices.pop(next(iter(self._indices)))
+        return kept[1]
+
     def chord(self, q_a, q_b, t: float) -> np.ndarray:
         """The executed path between two waypoints at fraction t: joints linear, free bodies'
         positions linear and orientations along the shortest arc (slerp)."""
@@ -82,35 +95,31 @@ class SweptCollisions:
         """Largest displacement of a collision item between two configurations: its centre's
         plus its turn times its bounding radius (a measure for spacing waypoints, not a bound
         along the path)."""
-        a, b = frames_a.geometry_placements, frames_b.geometry_placements
-        if not a:
+        if not len(self.radii):
             return 0.0
-        centres_a = np.array([t.translation for t in a])
-        centres_b = np.array([t.translation for t in b])
-        rot_a = np.array([t.rotation for t in a])
-        rot_b = np.array([t.rotation for t in b])
-        cos = (np.einsum("nij,nij->n", rot_a, rot_b) - 1.0) / 2.0
+        centres_a, centres_b = frames_a.centres, frames_b.centres
+        cos = (np.einsum("nij,nij->n", frames_a.rotations, frames_b.rotations) - 1.0) / 2.0
         angles = np.arccos(np.clip(cos, -1.0, 1.0))
         return float(np.max(np.linalg.norm(centres_b - centres_a, axis=1) + angles * self.radii))
 
     def lower_bounds(self, frames, pairs, reach: float) -> np.ndarray:
         """Per pair (in order), a lower bound of its signed distance: coal's distance for the
         pairs whose bounding spheres are within `reach` (m), the sphere gap for the others."""
-        if not pairs:
+        if not len(pairs):
             return np.zeros(0)
-        centres = np.array([t.translation for t in frames.geometry_placements])
-        index = np.asarray(pairs, int)
+        centres = frames.centres
+        index = self.index(pairs)
         gaps = (np.linalg.norm(centres[index[:, 0]] - centres[index[:, 1]], axis=1)
                 - self.radii[index[:, 0]] - self.radii[index[:, 1]])
         near = np.flatnonzero(gaps < reach)
         if len(near):
-            gaps[near] = self.distances.distances(frames, [pairs[r] for r in near])
+            gaps[near] = self.distances.distances(frames, list(map(tuple, index[near].tolist())))
         return gaps
 
     def uncleared(self, pairs, lower_a, lower_b, bounds: np.ndarray, margin) -> np.ndarray:
         """Rows of the pairs the certificate cannot clear on this segment (empty: clear)."""
         if not len(pairs):
             return np.zeros(0, int)
-        index = np.asarray(pairs, int)
+        index = self.index(pairs)
         worst = 0.5 * (lower_a + lower_b - bounds[index[:, 0]] - bounds[index[:, 1]])
         return np.flatnonzero(worst < margin - CERTIFICATE_SLACK)

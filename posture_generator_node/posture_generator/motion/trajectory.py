@@ -36,7 +36,8 @@ def _duration(seconds: float) -> dict:
 
 
 def robot_trajectories(system, waypoints, times) -> list:
-    """One trajectory_msgs/JointTrajectory-shaped dict per robot entity that has joints."""
+    """One trajectory_msgs/JointTrajectory-shaped dict per robot entity whose joints move
+    (a robot left out keeps its joints as they are in both postures)."""
     model = system.model
     out = []
     for name, entity in system.entities.items():
@@ -45,6 +46,8 @@ def robot_trajectories(system, waypoints, times) -> list:
         idx_q = np.array([model.joints[j].idx_q for _, j in entity.actuated_joints], int)
         idx_v = np.array([model.joints[j].idx_v for _, j in entity.actuated_joints], int)
         positions = np.array([w.q[idx_q] for w in waypoints])
+        if np.all(positions == positions[0]):
+            continue
         velocities = np.zeros_like(positions)
         for k in range(1, len(waypoints) - 1):
             before = (positions[k] - positions[k - 1]) / max(times[k] - times[k - 1], MIN_GAP_S)
