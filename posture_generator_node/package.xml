@@ -17,6 +17,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-jsonschema</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- OMPL's Python bindings (motions): the PyPI wheel ompl==2.0.1, see requirements.txt -->
   <!-- Installed from PyPI (requirements.txt at the repository root), no rosdep keys:
        pin (Pinocchio 4.1), coal 3.0, cyipopt 1.7 (against the system Ipopt). -->
 

@@ -17,6 +17,9 @@ Interfaces (private names; with the default node name):
   /contact_planner/markers        visualization_msgs/MarkerArray, each solved posture and, at
                                   the end, each posture of the plan (frame `world`)
   /contact_planner/joint_states   sensor_msgs/JointState, one per robot, with the markers
+  /contact_planner/trajectories   trajectory_msgs/JointTrajectory, at the end of a plan one per
+                                  robot and transition (docs/contracts.md, "Motions")
+  /contact_planner/motion_markers visualization_msgs/MarkerArray, the objects' paths along them
 
 Recording (parameters record, recording_dir): one MCAP bag per request holding every message
 above published for it (plan_output.py, recording/); the plan's ``recording.path`` says where.

@@ -8,7 +8,6 @@ pass through every waypoint at no more than the gaps' speeds.
 """
 import numpy as np
 
-from ..core.spatial import se3_to_pose
 from .state import entity_poses
 
 MIN_GAP_S = 1e-3
