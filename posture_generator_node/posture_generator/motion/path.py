@@ -125,8 +125,11 @@ class SegmentBuilder:
 
     def densify(self, rules: Rules, q_from, q_to, points: list) -> list:
         """Waypoints until no collision item moves more than `spacing` between two (measured:
-        its centre's displacement plus its turn times its bounding radius)."""
+        its centre's displacement plus its turn times its bounding radius), checked in order
+        as they come (the waypoint, then the gap before it), so that a path that fails does so
+        at its first bad waypoint rather than after all of them are made."""
         spacing = rules.spacing or self.options.spacing
+        self.check_waypoint(rules, points[0])
         out = [points[0]]
         stack = list(reversed(points[1:]))
         while stack:
@@ -137,7 +140,10 @@ class SegmentBuilder:
                 self._check_time()
                 stack.append(self.waypoint(rules, q_from, q_to, 0.5 * (prev.s + nxt.s)))
                 continue
-            out.append(stack.pop())
+            stack.pop()
+            self.check_waypoint(rules, nxt)
+            self.sweep_gap(rules, prev, nxt)
+            out.append(nxt)
         return out
 
     def build(self, rules: Rules, q_from, q_to, first: Waypoint | None = None) -> list:
@@ -154,10 +160,7 @@ class SegmentBuilder:
         else:
             start = self.exact(rules, q_from, 0.0)
         end = self.exact(rules, q_to, 1.0)
-        points = self.densify(rules, q_from, q_to, [start, end])
-        for point in points:
-            self.check_waypoint(rules, point)
-        return self.sweep_gaps(rules, q_from, q_to, points)
+        return self.densify(rules, q_from, q_to, [start, end])
 
     # --- checks ---------------------------------------------------------------------------------
     def check_waypoint(self, rules: Rules, point: Waypoint):
@@ -184,14 +187,12 @@ class SegmentBuilder:
                                     f"way: {self._pair_name(pair)} {distance * 1e3:.1f} mm apart "
                                     f"(margin {self.margin * 1e3:.1f} mm)")
 
-    def sweep_gaps(self, rules, q_from, q_to, points: list) -> list:
-        """Prove every gap between two waypoints clear (sweep.py); a gap the certificate does
+    def sweep_gap(self, rules, prev: Waypoint, nxt: Waypoint):
+        """Prove the gap between two waypoints clear (sweep.py); a gap the certificate does
         not clear is cut at the middle of the executed path (the chord between the two
         waypoints, not a new waypoint) and each half is checked for the pairs left."""
-        for prev, nxt in zip(points, points[1:]):
-            rows = np.arange(len(rules.pairs))
-            self._check_chord(rules, prev.q, nxt.q, prev.lower, nxt.lower, rows, 0, prev, nxt)
-        return points
+        rows = np.arange(len(rules.pairs))
+        self._check_chord(rules, prev.q, nxt.q, prev.lower, nxt.lower, rows, 0, prev, nxt)
 
     def _check_chord(self, rules, q_a, q_b, lower_a, lower_b, rows, depth, prev, nxt):
         pairs = self.sweep.index(rules.pairs)[rows]
