@@ -10,8 +10,9 @@ Request (msgs_schemas/schemas/plan_contacts_request.schema.json): ``scenario`` (
 ``system`` (an inline scenario), and optionally ``initial_posture``, ``final_posture``, ``goal``
 ({object, position, tolerance, quaternion}), ``strategy`` (greedy | optimal), ``weights``
 ({object_distance, torque}), ``n_min``, ``final_match`` (exact | superset), ``budgets``
-({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options)
-and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
+({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options),
+``motions`` (default true: a motion for every transition, see docs/contracts.md "Motions"),
+``motion_options`` and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
 "seed_s2_two_platforms", "strategy": "greedy"}`` is complete. Without a time budget the
 service's ``default_time_limit_s`` applies; without a request_id one is generated.
 
@@ -159,7 +160,7 @@ class PlanningService:
             notes += more if "time_limit_s" in asked else []   # the default's cap is no news
         problem["initial_locations"] = self._initial_locations(request, scenario,
                                                                problem["initial_posture"])
-        for key in ("strategy", "n_min", "final_match"):
+        for key in ("strategy", "n_min", "final_match", "motions", "motion_options"):
             if key in request:
                 problem[key] = request[key]
         problem["request_id"] = request.get("request_id") or uuid.uuid4().hex[:12]

@@ -62,6 +62,10 @@ class PlanningProblem:
     # "superset" (the goal test of our spec: the posture contains the final contacts and the
     # object is within tolerance of its goal) or "exact" (the thesis's sigma_n == sigma_final)
     final_match: str = SUPERSET
+    # plan a motion for every transition (the child requests carry the parent posture and these
+    # options; a child whose motion is not found is refused); False: postures only
+    motions: bool = True
+    motion_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
@@ -129,6 +133,10 @@ class PlanningProblem:
                     for k in ("x", "y", "theta")):
                 raise ProblemError(f"initial_locations.{cid}",
                                    "must be {x, y, theta} with finite numbers")
+        if not isinstance(self.motions, bool):
+            raise ProblemError("motions", "must be true or false")
+        if not isinstance(self.motion_options, dict):
+            raise ProblemError("motion_options", "must be an object")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -139,7 +147,7 @@ class PlanningProblem:
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
         weights {object_distance, torque}, strategy, n_min, final_match,
         budgets {max_nodes, max_postures, time_limit_s}, options, retry_options (absent: the
-        defaults, null: no retries), initial_locations, request_id.
+        defaults, null: no retries), initial_locations, request_id, motions, motion_options.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -205,7 +213,9 @@ class PlanningProblem:
                                      else d["retry_options"]),
                       initial_locations=_initial_locations(d, base, pick("initial_posture")),
                       request_id=str(d.get("request_id", "")),
-                      final_match=d.get("final_match", SUPERSET))
+                      final_match=d.get("final_match", SUPERSET),
+                      motions=d.get("motions", True),
+                      motion_options=dict(d.get("motion_options") or {}))
         problem.validate()
         return problem
 

@@ -30,6 +30,7 @@ PLAN_STATUSES = (GOAL_REACHED, NO_PLAN, BUDGET_EXHAUSTED, CANCELLED, INITIAL_INF
                  SOLVER_ERROR)
 
 INVALID_RESULT = "invalid_result"  # child_solved status of a "solved" result the metric can't use
+MOTION_NOT_FOUND = "motion_not_found"  # ... of a "solved" result whose motion was not found
 
 
 def empty_statistics() -> dict:
@@ -38,7 +39,7 @@ def empty_statistics() -> dict:
             "backtracks": 0, "wall_time_s": 0.0, "peak_stored_nodes": 0, "solver_calls": 0,
             "refused": {"unreachable": 0, "infeasible": 0, "not_found": 0, "time_limit": 0,
                         "other": 0},
-            "retried": 0, "retried_solved": 0}
+            "retried": 0, "retried_solved": 0, "motions_not_found": 0}
 
 
 class Stop(Exception):
@@ -173,6 +174,10 @@ class SearchRun:
         p = self.problem
         status = result.get("status") if isinstance(result, dict) else None
         feasible, value = is_feasible(result), None
+        motion_reason = motion_refusal(result) if feasible else None
+        if motion_reason is not None:  # the posture holds, but no motion reaches it
+            feasible, status = False, MOTION_NOT_FOUND
+            self.stats["motions_not_found"] += 1
         if feasible:
             try:
                 value = metric(result, p.weights, p.goal)
@@ -187,7 +192,7 @@ class SearchRun:
             solve_time = float(result["solver"]["time_s"])
         except (KeyError, TypeError, ValueError):
             pass
-        reason = _unreachable(result)
+        reason = motion_reason or _unreachable(result)
         refusal = "" if feasible or not isinstance(result, dict) else result.get("message")
         self.emit("child_solved", contacts=list(posture_key(adjacent.child)),
                   parent=None if parent is None else parent.contacts,
@@ -249,14 +254,16 @@ class SearchRun:
         requests = [build_child_request(scenario=p.scenario, system=p.system,
                                         parent_posture=node.posture, parent_result=node.result,
                                         child_posture=a.child, goal=p.goal, weights=p.weights,
-                                        options=options, request_id=self._request_id(i))
+                                        options=options, request_id=self._request_id(i),
+                                        motion_options=(p.motion_options if p.motions
+                                                        else None))
                     for i, a in enumerate(children)]
         t = self.elapsed()
         results = self._solve(requests)
         batch_time = self.elapsed() - t
         evaluated = [self._evaluate(a, r, node, batch_time) for a, r in zip(children, results)]
         for ev in evaluated:
-            if ev.feasible or ev.status not in RETRYABLE:
+            if ev.feasible or ev.status not in RETRYABLE + (MOTION_NOT_FOUND,):
                 continue
             if self.problem.retry_options:
                 self.store.hold(node)   # its result is the retry's warm start
@@ -283,7 +290,12 @@ class SearchRun:
                                             parent_result=r.parent.result,
                                             child_posture=r.adjacent.child, goal=p.goal,
                                             weights=p.weights, options=options,
-                                            request_id=self._request_id(i))
+                                            request_id=self._request_id(i),
+                                            motion_options=(p.motion_options if p.motions
+                                                            else None),
+                                            # another posture of the same contacts, whose
+                                            # motion from the parent may exist
+                                            warm_start=r.status != MOTION_NOT_FOUND)
                         for i, r in enumerate(wanted)]
             t = self.elapsed()
             results = self._solve(requests)
@@ -348,6 +360,18 @@ class SearchRun:
 
 def _fmt(p) -> str:
     return "{" + ", ".join(posture_key(p)) + "}"
+
+
+def motion_refusal(result) -> Optional[str]:
+    """Why a solved child is refused for its motion (the result's motion was asked for and not
+    found), or None: a child without a motion (none asked) or with one found is not refused."""
+    motion = result.get("motion") if isinstance(result, dict) else None
+    if motion is None:
+        return None
+    if isinstance(motion, dict) and motion.get("status") == "found":
+        return None
+    message = motion.get("message") if isinstance(motion, dict) else None
+    return message if isinstance(message, str) and message else "no motion from the parent"
 
 
 def _unreachable(result) -> Optional[str]:
