@@ -14,18 +14,24 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from . import profile
 from .carry import Carried
 from .frames import Frames
 from .held import HeldContacts
 
 REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
+MIN_STEP = 1e-4            # of a segment: the closest two waypoints may be made
 WAYPOINT_SLACK = 1e-5      # m: a waypoint's distance may fall short of the margin by this
                            # (the posture solver's own feasibility tolerance)
 
 
 class SegmentFailed(Exception):
     """The segment cannot be done as asked; the message says why (first failing check)."""
+
+
+class GapNotClear(Exception):
+    """The swept motion between two waypoints is not proven clear (the message says why)."""
 
 
 @dataclass
@@ -75,6 +81,7 @@ class Waypoint:
     pair: tuple | None = None
     drift: float = 0.0
     lower: np.ndarray | None = None    # per collision pair: a lower bound of its distance
+    checked: bool = False              # check_waypoint passed
 
 
 class SegmentBuilder:
@@ -85,35 +92,50 @@ class SegmentBuilder:
         self._carry = None   # the segment's Carried coordinates when its rules say `carried`
 
     # --- waypoints ------------------------------------------------------------------------------
-    def waypoint(self, rules: Rules, q_from, q_to, s: float) -> Waypoint:
+    def waypoint(self, rules: Rules, before: Waypoint, after: Waypoint) -> Waypoint:
+        """The waypoint halfway between two (its guess: their midpoint, in the segment's
+        coordinates), projected onto the held contacts and, with `rules.repair`, pushed off the
+        pairs closer than the margin plus REPAIR_CLEARANCE."""
+        s = 0.5 * (before.s + after.s)
         if self._carry is not None:
-            guess = self._carry.interpolate(q_from, q_to, s)
+            guess = self._carry.interpolate(before.q, after.q, 0.5)
         else:
-            guess = pin.interpolate(self.system.model, q_from, q_to, s)
+            guess = pin.interpolate(self.system.model, before.q, after.q, 0.5)
         held = rules.constraints(self.system, s)
-        q, frames = self.projector.project(guess, held, rules.movable, rules.stiffness)
+        with profile.part("projection"):
+            q, frames = self.projector.project(guess, held, rules.movable, rules.stiffness)
         if q is None:
             raise SegmentFailed(f"{rules.phase}: the held contacts cannot be kept at "
                                 f"{100 * s:.0f} % of the way (no projection converged: a joint "
                                 "limit or the arms' reach)")
-        if rules.repair:
-            q, frames = self._repaired(rules, held, q, frames)
-            if q is None:
-                raise SegmentFailed(f"{rules.phase}: at {100 * s:.0f} % of the way the pairs "
-                                    "that come too close cannot be pushed away")
         point = Waypoint(q, frames, rules.phase, s)
-        point.drift = held.drift(frames)
+        point.lower = self._lower_bounds(rules, frames)
+        if rules.repair and len(point.lower) and \
+                float(np.min(point.lower)) < self.margin + REPAIR_CLEARANCE - 1e-4:
+            with profile.part("repair"):
+                self._repair(rules, held, point)
+        point.drift = held.drift(point.frames)
         return point
 
-    def _repaired(self, rules, held, q, frames):
-        """The waypoint moved off the pairs closer than the margin plus REPAIR_CLEARANCE (a
-        Gauss-Newton step that keeps the held contacts): a straight path that grazes the floor
-        or a link near one of its ends bends around it."""
-        lower = self.sweep.lower_bounds(frames, rules.pairs, self.margin + REPAIR_CLEARANCE)
-        if not len(lower) or float(np.min(lower)) >= self.margin + REPAIR_CLEARANCE - 1e-4:
-            return q, frames
-        return self.projector.clear(q, held, rules.pairs, self.margin, rules.movable,
-                                    rules.stiffness, clearance=REPAIR_CLEARANCE)
+    def _repair(self, rules, held, point):
+        """The waypoint moved off the pairs closer than the margin plus REPAIR_CLEARANCE, the
+        held contacts kept (projection.py): a straight path that grazes the floor or a link
+        bends around it. Left as it is when that fails but it keeps the margin anyway."""
+        q, frames = self.projector.project(point.q, held, rules.movable, rules.stiffness,
+                                           rules.pairs, self.margin + REPAIR_CLEARANCE)
+        if q is not None:
+            point.q, point.frames = q, frames
+            point.lower = self._lower_bounds(rules, frames)
+        elif float(np.min(point.lower)) < self.margin - WAYPOINT_SLACK:
+            raise SegmentFailed(f"{rules.phase}: at {100 * point.s:.0f} % of the way the pairs "
+                                "that come too close cannot be pushed away")
+
+    def _lower_bounds(self, rules, frames) -> np.ndarray:
+        """Per pair of the rules, a lower bound of its distance: coal's for the pairs whose
+        bounding spheres are near enough to matter for the gaps' certificates."""
+        with profile.part("collision at waypoints"):
+            return self.sweep.lower_bounds(frames, rules.pairs,
+                                           self.margin + 2.5 * self.options.spacing)
 
     def exact(self, rules: Rules, q, s: float) -> Waypoint:
         """A segment's end as it is (not projected again): the two postures are the motion's
@@ -123,11 +145,13 @@ class SegmentBuilder:
         point.drift = rules.constraints(self.system, s).drift(frames)
         return point
 
-    def densify(self, rules: Rules, q_from, q_to, points: list) -> list:
+    def densify(self, rules: Rules, points: list) -> list:
         """Waypoints until no collision item moves more than `spacing` between two (measured:
         its centre's displacement plus its turn times its bounding radius), checked in order
         as they come (the waypoint, then the gap before it), so that a path that fails does so
-        at its first bad waypoint rather than after all of them are made."""
+        at its first bad waypoint rather than after all of them are made. With `rules.repair`,
+        a gap that cannot be proven clear gets a waypoint in its middle (pushed off the pairs
+        too close) rather than failing the segment."""
         spacing = rules.spacing or self.options.spacing
         self.check_waypoint(rules, points[0])
         out = [points[0]]
@@ -135,14 +159,23 @@ class SegmentBuilder:
         while stack:
             nxt = stack[-1]
             prev = out[-1]
-            moved = self.sweep.measured_motion(prev.frames, nxt.frames)
-            if moved > spacing and nxt.s - prev.s > 1e-4:
+            splittable = nxt.s - prev.s > MIN_STEP
+            with profile.part("spacing"):
+                moved = self.sweep.measured_motion(prev.frames, nxt.frames)
+            if moved > spacing and splittable:
                 self._check_time()
-                stack.append(self.waypoint(rules, q_from, q_to, 0.5 * (prev.s + nxt.s)))
+                stack.append(self.waypoint(rules, prev, nxt))
+                continue
+            self.check_waypoint(rules, nxt)
+            try:
+                self.sweep_gap(rules, prev, nxt)
+            except GapNotClear as exc:
+                if not (rules.repair and splittable):
+                    raise SegmentFailed(str(exc)) from None
+                self._check_time()
+                stack.append(self.waypoint(rules, prev, nxt))
                 continue
             stack.pop()
-            self.check_waypoint(rules, nxt)
-            self.sweep_gap(rules, prev, nxt)
             out.append(nxt)
         return out
 
@@ -160,15 +193,18 @@ class SegmentBuilder:
         else:
             start = self.exact(rules, q_from, 0.0)
         end = self.exact(rules, q_to, 1.0)
-        return self.densify(rules, q_from, q_to, [start, end])
+        return self.densify(rules, [start, end])
 
     # --- checks ---------------------------------------------------------------------------------
     def check_waypoint(self, rules: Rules, point: Waypoint):
+        if point.checked:
+            return
         self._check_time()
         if point.drift > self.options.max_contact_drift:
             raise SegmentFailed(f"{rules.phase}: a held contact drifts {point.drift * 1e3:.2f} mm")
         point.load = tuple(rules.load_at(point.s))
-        margin, forces, torques = self.stability.check(point.frames, point.load, self._guess)
+        with profile.part("stability"):
+            margin, forces, torques = self.stability.check(point.frames, point.load, self._guess)
         if margin is None or margin < 0.0:
             what = "no contact forces balance it" if margin is None else \
                 f"the contact forces needed leave the friction cones by {-margin:.3g} N"
@@ -176,8 +212,8 @@ class SegmentBuilder:
                                 f"of the way on {{{', '.join(point.load) or 'no contact'}}}: {what}")
         point.margin, point.forces, point.torques = margin, forces, torques
         self._guess = forces
-        reach = self.margin + 2.5 * self.options.spacing
-        point.lower = self.sweep.lower_bounds(point.frames, rules.pairs, reach)
+        if point.lower is None:
+            point.lower = self._lower_bounds(rules, point.frames)
         if len(point.lower):
             row = int(np.argmin(point.lower))
             pair, distance = rules.pairs[row], float(point.lower[row])
@@ -186,36 +222,39 @@ class SegmentBuilder:
                 raise SegmentFailed(f"{rules.phase}: collision at {100 * point.s:.0f} % of the "
                                     f"way: {self._pair_name(pair)} {distance * 1e3:.1f} mm apart "
                                     f"(margin {self.margin * 1e3:.1f} mm)")
+        point.checked = True
 
     def sweep_gap(self, rules, prev: Waypoint, nxt: Waypoint):
-        """Prove the gap between two waypoints clear (sweep.py); a gap the certificate does
-        not clear is cut at the middle of the executed path (the chord between the two
-        waypoints, not a new waypoint) and each half is checked for the pairs left."""
+        """Prove the gap between two waypoints clear (sweep.py), or raise GapNotClear; a gap
+        the certificate does not clear is cut at the middle of the executed path (the chord
+        between the two waypoints, not a new waypoint) and each half is checked for the pairs
+        left."""
         rows = np.arange(len(rules.pairs))
-        self._check_chord(rules, prev.q, nxt.q, prev.lower, nxt.lower, rows, 0, prev, nxt)
+        with profile.part("collision between waypoints"):
+            self._check_chord(rules, prev.q, nxt.q, prev.lower, nxt.lower, rows, 0, prev, nxt)
 
     def _check_chord(self, rules, q_a, q_b, lower_a, lower_b, rows, depth, prev, nxt):
         pairs = self.sweep.index(rules.pairs)[rows]
-        bounds = self.sweep.motion_bounds(q_a, q_b)
-        failing = self.sweep.uncleared(pairs, lower_a, lower_b, bounds, self.margin)
+        bounds = self.sweep.pair_bounds(q_a, q_b, pairs)
+        failing = self.sweep.uncleared(lower_a, lower_b, bounds, self.margin)
         if not len(failing):
             return
         rows, lower_a, lower_b = rows[failing], lower_a[failing], lower_b[failing]
         if depth >= MAX_SUBDIVISIONS:
-            raise SegmentFailed(f"{rules.phase}: the swept motion between "
-                                f"{100 * prev.s:.1f} % and {100 * nxt.s:.1f} % of the way cannot "
-                                f"be proven clear of {self._pair_name(rules.pairs[rows[0]])}")
+            raise GapNotClear(f"{rules.phase}: the swept motion between "
+                              f"{100 * prev.s:.1f} % and {100 * nxt.s:.1f} % of the way cannot "
+                              f"be proven clear of {self._pair_name(rules.pairs[rows[0]])}")
         self._check_time()
         q_mid = self.sweep.chord(q_a, q_b, 0.5)
         frames = Frames(self.system, q_mid)
         lower_mid = self.sweep.lower_bounds(frames, self.sweep.index(rules.pairs)[rows], np.inf)
         worst = int(np.argmin(lower_mid))
         if lower_mid[worst] < self.margin - WAYPOINT_SLACK:
-            raise SegmentFailed(f"{rules.phase}: collision between {100 * prev.s:.1f} % and "
-                                f"{100 * nxt.s:.1f} % of the way: "
-                                f"{self._pair_name(rules.pairs[rows[worst]])} "
-                                f"{lower_mid[worst] * 1e3:.1f} mm apart "
-                                f"(margin {self.margin * 1e3:.1f} mm)")
+            raise GapNotClear(f"{rules.phase}: collision between {100 * prev.s:.1f} % and "
+                              f"{100 * nxt.s:.1f} % of the way: "
+                              f"{self._pair_name(rules.pairs[rows[worst]])} "
+                              f"{lower_mid[worst] * 1e3:.1f} mm apart "
+                              f"(margin {self.margin * 1e3:.1f} mm)")
         self._check_chord(rules, q_a, q_mid, lower_a, lower_mid, rows, depth + 1, prev, nxt)
         self._check_chord(rules, q_mid, q_b, lower_mid, lower_b, rows, depth + 1, prev, nxt)
 

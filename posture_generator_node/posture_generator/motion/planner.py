@@ -20,7 +20,8 @@ import numpy as np
 from ..core import errors
 from ..core.errors import RequestError
 from .options import MotionOptions
-from .path import WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
+from . import profile
+from .path import REPAIR_CLEARANCE, WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
 from .projection import Projector
 from .stability import StabilityCheck
 from .sweep import SweptCollisions
@@ -60,6 +61,13 @@ class MotionPlanner:
         """The motion JSON from `start` to `goal` (PostureStates); status found or not_found."""
         options = options or MotionOptions()
         started = time.perf_counter()
+        timing = profile.Profile()
+        with timing.active():
+            motion = self._plan(start, goal, options, margin, started)
+        motion["profile"] = timing.as_dict(motion["compute_time_s"])
+        return motion
+
+    def _plan(self, start, goal, options, margin, started) -> dict:
         deadline = started + options.time_limit_s
         margin = float(options.collision_margin if options.collision_margin is not None else
                        (self.system.margin if margin is None else margin))
@@ -68,10 +76,16 @@ class MotionPlanner:
                                  options, deadline)
         attempts = []
         waypoints, method = None, None
-        methods = [("direct", lambda: self._direct(builder, start, goal, transition, options))]
+        ends = {}
+
+        def direct():
+            profile.set_stage("retreat and lifts")
+            ends.update(self.segment_ends(builder, start, goal, transition, options))
+            return self._direct(builder, ends, goal)
+
+        methods = [("direct", direct)]
         if options.sampling:
-            methods.append(("sampling", lambda: self._sampling(builder, start, goal, transition,
-                                                              options, deadline)))
+            methods.append(("sampling", lambda: self._sampling(builder, ends, goal, deadline)))
         for name, run in methods:
             if time.perf_counter() >= deadline:
                 attempts.append({"method": name, "message": "the motion's time budget ran out"})
@@ -81,12 +95,18 @@ class MotionPlanner:
                 break
             except SegmentFailed as exc:
                 attempts.append({"method": name, "message": str(exc)})
+                if not ends:   # no retreat or lift to start from: no path of any kind
+                    break
             except Exception as exc:   # a defect here must refuse the child, not fail the plan
                 _log.error("motion planner failure (%s):\n%s", name, traceback.format_exc())
                 attempts.append({"method": name,
                                  "message": f"internal error: {type(exc).__name__}: {exc}"})
-        return motion_json(self.system, start, goal, transition, waypoints, method, attempts,
-                           options, margin, time.perf_counter() - started)
+        profile.set_stage("output")
+        with profile.part("output"):
+            motion = motion_json(self.system, start, goal, transition, waypoints, method, attempts,
+                                 options, margin, 0.0)
+        motion["compute_time_s"] = time.perf_counter() - started
+        return motion
 
     # --- what the transition is -----------------------------------------------------------------
     def _transition(self, start, goal) -> dict:
@@ -137,7 +157,7 @@ class MotionPlanner:
                             self._side_dofs(contact, t["held"]),
                             self._pairs(held_ids + (contact.id,)), held_ids,
                             load_at_start=held_ids + (contact.id,),
-                            spacing=min(options.spacing, LIFT_SPACING))
+                            spacing=min(options.spacing, LIFT_SPACING), repair=True)
             q_from = self._lifted(start.q, retreat, 1.0, builder.margin)
             before = builder.build(retreat, start.q, q_from)
         q_to, approach = goal.q, None
@@ -147,26 +167,26 @@ class MotionPlanner:
                              self._side_dofs(contact, t["held"]),
                              self._pairs(held_ids + (contact.id,)), held_ids,
                              load_at_end=held_ids + (contact.id,),
-                             spacing=min(options.spacing, LIFT_SPACING))
+                             spacing=min(options.spacing, LIFT_SPACING), repair=True)
             q_to = self._lifted(goal.q, approach, 0.0, builder.margin)
         main = Rules(t["kind"], held, loc, pairs=self._pairs(held_ids), load=held_ids,
                      load_at_start=None if before else tuple(start.contacts),
-                     load_at_end=None if approach else tuple(goal.contacts))
+                     load_at_end=None if approach else tuple(goal.contacts), repair=True)
         return {"before": before, "from": q_from, "to": q_to, "main": main,
                 "approach": approach}
 
-    def _direct(self, builder, start, goal, t, options):
-        """The straight path: first the robots' joints on a straight line with the free bodies
-        carried; then the same with every waypoint pushed off the pairs that come closer than
-        the margin (a path that grazes the floor near an end bends around it); then the free
-        bodies on the straight line between their poses with the robots following (the least
-        change of their joints)."""
-        ends = self.segment_ends(builder, start, goal, t, options)
+    def _direct(self, builder, ends, goal):
+        """The straight path, its waypoints pushed off the pairs that come closer than the
+        margin (a path that grazes the floor or folds a wrist onto itself bends around it, the
+        held contacts kept): first the robots' joints on a straight line with the free bodies
+        carried; then the free bodies on the straight line between their poses with the robots
+        following (the least change of their joints)."""
         failures = []
-        for carried, repair, stiffness in ((True, False, None), (True, True, None),
-                                           (False, False, self.free_body_stiffness)):
+        for variant, (carried, stiffness) in enumerate(((True, None),
+                                                        (False, self.free_body_stiffness))):
+            profile.set_stage(f"direct {variant + 1}")
             main = ends["main"]
-            main.carried, main.repair, main.stiffness = carried, repair, stiffness
+            main.carried, main.stiffness = carried, stiffness
             before = ends["before"]
             try:
                 points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
@@ -179,7 +199,7 @@ class MotionPlanner:
                 failures.append(str(exc))
                 if "time budget" in str(exc):
                     break
-        ends["main"].carried, ends["main"].repair, ends["main"].stiffness = False, False, None
+        ends["main"].carried, ends["main"].stiffness = False, None
         raise SegmentFailed("; ".join(dict.fromkeys(failures)))
 
     def _lifted(self, q, rules, s, margin):
@@ -193,16 +213,21 @@ class MotionPlanner:
             (None, None), (None, self.free_body_stiffness)]
         reason = "joint limits or reach"
         for movable, stiffness in tries:
-            lifted, frames = self.projector.project(q, held, movable, stiffness)
-            if lifted is None:
-                continue
-            lower = self.sweep.lower_bounds(frames, rules.pairs, margin)
-            if len(lower) and float(np.min(lower)) < margin - WAYPOINT_SLACK:
-                row = int(np.argmin(lower))
-                reason = f"{self._pair_name(rules.pairs[row])} would be {lower[row] * 1e3:.1f} mm apart"
-                lifted, frames = self.projector.clear(lifted, held, rules.pairs, margin, movable,
-                                                      stiffness)
+            # the pairs that come too close pushed away by the redundancy (projection.py)
+            with profile.part("repair"):
+                lifted, _ = self.projector.project(q, held, movable, stiffness, rules.pairs,
+                                                   margin + REPAIR_CLEARANCE)
+            if lifted is None:   # as the held contacts alone put it, if that keeps the margin
+                with profile.part("projection"):
+                    lifted, frames = self.projector.project(q, held, movable, stiffness)
                 if lifted is None:
+                    continue
+                with profile.part("collision at waypoints"):
+                    lower = self.sweep.lower_bounds(frames, rules.pairs, margin)
+                if len(lower) and float(np.min(lower)) < margin - WAYPOINT_SLACK:
+                    row = int(np.argmin(lower))
+                    reason = (f"{self._pair_name(rules.pairs[row])} would be "
+                              f"{lower[row] * 1e3:.1f} mm apart")
                     continue
             rules.movable, rules.stiffness = movable, stiffness
             return lifted
@@ -223,8 +248,8 @@ class MotionPlanner:
         return first[:-1] + second
 
     # --- sampling on the constraint manifold ----------------------------------------------------
-    def _sampling(self, builder, start, goal, t, options, deadline):
+    def _sampling(self, builder, ends, goal, deadline):
         from .sampling import ManifoldSampler
         if self._sampler is None:
             self._sampler = ManifoldSampler(self.system, self.projector)
-        return self._sampler.plan(self, builder, start, goal, t, options, deadline)
+        return self._sampler.plan(self, builder, ends, goal, deadline)

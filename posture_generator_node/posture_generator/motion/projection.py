@@ -1,18 +1,31 @@
-"""Gauss-Newton projection of a configuration onto the held-contact constraints.
+"""Gauss-Newton projection of a configuration onto the held-contact constraints, optionally
+pushing the collision pairs that come too close away at the same time.
 
 Damped least squares on the contacts' residual with Pinocchio's frame Jacobians: each step is
 the smallest tangent change (over the dofs allowed to move) that would zero the linearised
-residual; joints are kept within their limits. Converges in a few steps from a point near the
-constraint manifold (an interpolated waypoint), and says so when it does not.
+residual; a joint at a limit that the step would push beyond is held there (an active set), so
+that a wrist at its limit leaves the work to the other joints instead of stalling the
+iteration. Converges in a few steps from a point near the constraint manifold (an interpolated
+waypoint), and says so when it does not.
+
+With pairs to keep clear, every pair closer than the target distance adds a row that moves it
+to the target along its witness normal (coal's witness points: the distance's first-order
+change), the held contacts' rows staying: for a redundant arm the least change that does both
+is a self-motion (the elbow turns away, the wrist unfolds), for a held object the robots carry
+it off the floor. A pair is a row only while it is too close (an inequality, made active when
+violated), so that pairs already clear do not pin the configuration.
 """
 import numpy as np
 import pinocchio as pin
 
+from ..core.constraints import PairDistances
+from ..core.curvature import cross
 from .frames import Frames
 
 TOLERANCE = 1e-7       # m and rad: a projected waypoint's residual
 MAX_STEPS = 25
 DAMPING = 1e-6         # squared: keeps the step defined near singular arm configurations
+PUSH_TOLERANCE = 1e-4  # m: a pushed pair may end this much short of its target
 
 
 class Projector:
@@ -27,6 +40,8 @@ class Projector:
                   if model.joints[j].nq == 1 and model.joints[j].nv == 1]
         self.revolute_q = np.array([model.joints[j].idx_q for j in single], int)
         self.revolute_v = np.array([model.joints[j].idx_v for j in single], int)
+        self.distances = PairDistances(system)
+        self.item_joint = np.array([g.joint_id for g in system.geometries], int)
 
     def clamp(self, q: np.ndarray) -> np.ndarray:
         q = q.copy()
@@ -35,31 +50,56 @@ class Projector:
         return q
 
     def project(self, q: np.ndarray, held, movable: np.ndarray | None = None,
-                stiffness: np.ndarray | None = None):
+                stiffness: np.ndarray | None = None, pairs=None, target: float | None = None):
         """(q on the manifold, its Frames) or (None, None) when Gauss-Newton does not converge.
 
         movable: boolean mask over the tangent dofs allowed to change (None: all); stiffness:
         per tangent dof, how much a change of it costs against the others' (the step is the
-        least change in that weighted norm; None: all alike)."""
+        least change in that weighted norm; None: all alike); pairs and target: the collision
+        pairs (System.geometries index pairs) to push to at least `target` apart (m), less
+        PUSH_TOLERANCE."""
         model = self.system.model
         q = self.clamp(q)
+        scale = np.ones(model.nv) if stiffness is None else 1.0 / np.sqrt(stiffness)
+        if movable is not None:
+            scale = scale * movable
         for _ in range(MAX_STEPS + 1):
             frames = Frames(self.system, q)
             values, jac = held.residual(frames)
-            if not len(values) or np.max(np.abs(values)) < TOLERANCE:
+            held_ok = not len(values) or np.max(np.abs(values)) < TOLERANCE
+            close = (self.distances.closer_than(frames, pairs, target - PUSH_TOLERANCE)
+                     if pairs else [])
+            if held_ok and not close:
                 return q, frames
-            scale = np.ones(model.nv) if stiffness is None else 1.0 / np.sqrt(stiffness)
-            if movable is not None:
-                scale = scale * movable
-            for _ in range(4):
-                # a joint at a limit that the step would push beyond is held there (active set)
-                step = self._step(jac * scale, scale, values)
-                blocked = self._pushing_limits(q, step)
-                if not blocked.any():
-                    break
-                scale = scale * ~blocked
-            q = self.clamp(pin.integrate(model, q, step))
+            if close:
+                push_values, push_jac = self._push_rows(frames, close, target)
+                values = np.concatenate([values, push_values])
+                jac = np.vstack([jac, push_jac])
+            q = self.clamp(pin.integrate(model, q, self._bounded_step(q, jac, scale, values)))
         return None, None
+
+    def _push_rows(self, frames, close, target):
+        """Rows that move each pair of `close` to `target` along its witness normal."""
+        d, p1, p2, n = self.distances.compute(frames, close)
+        index = np.asarray(close, int)
+        mask = self.system.support_mask
+        lin, ang = frames.columns[:3], frames.columns[3:]
+        along = n @ lin
+        rows = ((along + cross(p2, n) @ ang) * mask[self.item_joint[index[:, 1]]]
+                - (along + cross(p1, n) @ ang) * mask[self.item_joint[index[:, 0]]])
+        return d - target, rows
+
+    def _bounded_step(self, q, jac, scale, values):
+        """The damped least-squares step, with the joints it would push beyond a limit held
+        there (a few rounds: holding one joint may make the step push another)."""
+        step = np.zeros(len(scale))
+        for _ in range(6):
+            step = self._step(jac * scale, scale, values)
+            blocked = self._pushing_limits(q, step)
+            if not blocked.any():
+                break
+            scale = scale * ~blocked
+        return step
 
     @staticmethod
     def _step(jac, scale, values):
@@ -76,41 +116,3 @@ class Projector:
         blocked[rows] = ((at_low[self.revolute_q] & (step[rows] < 0))
                          | (at_high[self.revolute_q] & (step[rows] > 0)))
         return blocked
-
-    def clear(self, q, held, pairs, margin, movable=None, stiffness=None,
-              clearance: float = 3e-3):
-        """From q on the held contacts, the nearest configuration (Gauss-Newton, as project)
-        that also keeps every pair at least margin + clearance apart: the pairs too close are
-        pushed to that distance along their witness normals while the held contacts stay. For
-        a redundant arm this is a self-motion (the elbow turns away); (None, None) if the
-        pairs cannot all be cleared."""
-        from ..core.constraints import PairDistances
-        from ..core.curvature import cross
-
-        model, system = self.system.model, self.system
-        distances = PairDistances(system)
-        mask = system.support_mask
-        firsts = np.array([system.geometries[i].joint_id for i, _ in pairs], int)
-        seconds = np.array([system.geometries[k].joint_id for _, k in pairs], int)
-        target = margin + clearance
-        for _ in range(MAX_STEPS):
-            frames = Frames(system, q)
-            values, jac = held.residual(frames)
-            close = distances.closer_than(frames, pairs, target - 1e-4)
-            if not close and (not len(values) or np.max(np.abs(values)) < TOLERANCE):
-                return q, frames
-            if close:
-                rows = [pairs.index(p) for p in close]
-                d, p1, p2, n = distances.compute(frames, close)
-                lin, ang = frames.columns[:3], frames.columns[3:]
-                along = n @ lin
-                jc = ((along + cross(p2, n) @ ang) * mask[seconds[rows]]
-                      - (along + cross(p1, n) @ ang) * mask[firsts[rows]])
-                values = np.concatenate([values, d - target])
-                jac = np.vstack([jac, jc])
-            scale = np.ones(model.nv) if stiffness is None else 1.0 / np.sqrt(stiffness)
-            if movable is not None:
-                scale = scale * movable
-            step = self._step(jac * scale, scale, values)
-            q = self.clamp(pin.integrate(model, q, step))
-        return None, None

@@ -21,6 +21,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from . import profile
 from .carry import Carried
 from .frames import Frames
 from .path import WAYPOINT_SLACK, Rules, SegmentFailed
@@ -112,19 +113,21 @@ class ManifoldSampler:
     def __init__(self, system, projector):
         self.system, self.projector = system, projector
 
-    def plan(self, planner, builder, start, goal, t, options, deadline) -> list:
+    def plan(self, planner, builder, ends, goal, deadline) -> list:
         """The transition's waypoints with its main segment planned by OMPL: up to ATTEMPTS
         searches while the budget lasts, the first whose path passes the exact checks wins
         (OMPL checks edges at a resolution; the rebuilt path is proven clear or refused)."""
         _quiet_and_seeded()
-        ends = planner.segment_ends(builder, start, goal, t, options)
         failures = []
         for attempt in range(ATTEMPTS):
             remaining = deadline - time.perf_counter()
             if remaining <= 0.05:
                 break
             try:
-                path = self._search(builder, ends, remaining / (ATTEMPTS - attempt), deadline)
+                profile.set_stage(f"sampling {attempt + 1}: search")
+                path = self._search(builder, ends, remaining / (ATTEMPTS - attempt), deadline,
+                                    attempt)
+                profile.set_stage(f"sampling {attempt + 1}: rebuild")
                 return self._rebuild(planner, builder, ends, goal, path)
             except SegmentFailed as exc:
                 failures.append(str(exc))
@@ -135,7 +138,7 @@ class ManifoldSampler:
         raise SegmentFailed(f"sampling ({len(failures)} searches): "
                             + "; ".join(dict.fromkeys(failures)))
 
-    def _search(self, builder, ends, budget, deadline) -> list:
+    def _search(self, builder, ends, budget, deadline, attempt=0) -> list:
         """One RRT-Connect search and its shortcut: the path's configurations."""
         from ompl import base as ob
         from ompl import geometric as og
@@ -179,7 +182,8 @@ class ManifoldSampler:
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
         t0 = time.perf_counter()
-        solved = setup.solve(budget * SEARCH_SHARE)
+        with profile.part("OMPL search"):
+            solved = setup.solve(budget * SEARCH_SHARE)
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
@@ -188,12 +192,14 @@ class ManifoldSampler:
         # Shorten the path: OMPL's shortcutting in bounded rounds (its time-limited simplify
         # overran its limit by seconds here: each round checks many edges), while it helps
         simplifier = setup.getPathSimplifier()
+        profile.set_stage(f"sampling {attempt + 1}: shortcut")
         stop = min(deadline - 0.3, time.perf_counter() + SHORTCUT_SHARE * budget)
         for _ in range(SHORTCUT_ROUNDS):
             if time.perf_counter() > stop or path.getStateCount() <= 2:
                 break
-            shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
-            shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
+            with profile.part("OMPL shortcut"):
+                shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
+                shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
             if not shorter:
                 break
         self.last_states = path.getStateCount()
@@ -242,6 +248,14 @@ def _HeldConstraint(system, rules: Rules, coordinates, base_class):
             self.held = held
 
         def function(self, x, out):
+            with profile.part("OMPL constraint"):
+                self._function(x, out)
+
+        def jacobian(self, x, out):
+            with profile.part("OMPL constraint"):
+                self._jacobian(x, out)
+
+        def _function(self, x, out):
             if not self.held.size:
                 out[:] = 0.0
                 return
@@ -249,7 +263,7 @@ def _HeldConstraint(system, rules: Rules, coordinates, base_class):
             pin.framesForwardKinematics(system.model, system.data, q)
             out[:] = self.held.values(system.data.oMf)
 
-        def jacobian(self, x, out):
+        def _jacobian(self, x, out):
             q = coordinates.to_q(x)
             _, jac = self.held.residual(Frames(system, q))
             out[:, :] = jac @ coordinates.tangent_map(x, q) if len(jac) else 0.0
@@ -278,6 +292,10 @@ class _Validity:
         self.calls = 0
 
     def __call__(self, state) -> bool:
+        with profile.part("OMPL validity"):
+            return self._valid(state)
+
+    def _valid(self, state) -> bool:
         self.calls += 1
         if time.perf_counter() > self.builder.deadline:
             return False

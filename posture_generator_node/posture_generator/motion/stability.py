@@ -19,6 +19,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from ..core.constraints import contact_points
+from . import profile
 from ..core.spatial import skew
 
 FACETS = 8
@@ -113,6 +114,7 @@ class StabilityCheck:
         cost[-1] = -1.0
         bounds = [(-MAX_FORCE, MAX_FORCE)] * nf + [(None, MAX_MARGIN)]
         a_eq = np.hstack([torque[u], np.zeros((len(u), 1))]) if len(u) else None
+        profile.count("force LPs")
         result = linprog(cost, A_ub=a_ub if len(a_ub) else None,
                          b_ub=b_ub if len(b_ub) else None, A_eq=a_eq,
                          b_eq=-gravity[u] if len(u) else None, bounds=bounds, method="highs")

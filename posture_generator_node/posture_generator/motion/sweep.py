@@ -5,12 +5,15 @@ interpolates) and each free body's position linearly, its orientation along the 
 No point of a collision item then moves farther than a bound D_g computed from the joint
 changes: sum over the joints j that move it of |dq_j| times rho_jg, the longest the chain from
 joint j to the item can reach (link offsets plus the item's bounding sphere), plus, for an item
-on a free body, the base's translation and its rotation angle times rho. A pair whose distance
-is d_a and d_b at the two ends keeps at least (d_a + d_b - D_1 - D_2) / 2 all along (the
-distance changes no faster than the two items' points move), so the segment is proven clear
-when that is at least the margin (less CERTIFICATE_SLACK); otherwise it is cut in two and each
-half is checked again (conservative advancement). Pairs whose bounding spheres stay apart by
-more than the margin plus the items' motion need no distance computation at all.
+on a free body, the base's translation and its rotation angle times rho. A pair's distance
+changes no faster than the two items move relative to each other, and a joint that moves both
+items (the shoulder of an arm, for two links of its wrist) moves them rigidly together: the
+pair's bound D is the sum over the joints that move one item but not the other (and the bases'
+terms, unless both items ride on one base). A pair whose distance is d_a and d_b at the two
+ends keeps at least (d_a + d_b - D) / 2 all along, so the segment is proven clear when that is
+at least the margin (less CERTIFICATE_SLACK); otherwise it is cut in two and each half is
+checked again (conservative advancement). Pairs whose bounding spheres stay apart by more than
+the margin plus the items' motion need no distance computation at all.
 """
 import numpy as np
 import pinocchio as pin
@@ -25,10 +28,14 @@ class SweptCollisions:
         self.system = system
         self.distances = PairDistances(system)
         self.radii = np.array([g.radius for g in system.geometries])
-        self.reach, self.roots = self._reach_bounds()
+        self.reach, roots = self._reach_bounds()
         self._indices = {}
         self.free_q = [system.model.joints[e.root_joint_id].idx_q
                        for e in system.entities.values() if e.root_joint_id]
+        # per item: which free base carries it (index into free_q, -1: none), rho from the base
+        self.root = np.array([self.free_q.index(idx) if idx >= 0 else -1 for idx, _ in roots],
+                             int)
+        self.root_rho = np.array([rho for _, rho in roots])
 
     def _reach_bounds(self):
         """reach[i, g]: rho of tangent dof i for item g (0 when dof i does not move g); roots:
@@ -46,9 +53,12 @@ class SweptCollisions:
                 jmodel = model.joints[joint]
                 if jmodel.shortname() == "JointModelFreeFlyer":
                     root = (jmodel.idx_q, chain + offset)
-                else:
+                else:   # a prismatic dof moves points by its change; any other turns them
                     prismatic = "Prismatic" in jmodel.shortname()
-                    reach[jmodel.idx_v, g] = 1.0 if prismatic else chain + offset
+                    rho = 1.0 if prismatic else chain + offset
+                    if jmodel.nv > 1:   # planar, spherical: the larger of both, per dof
+                        rho = max(rho, 1.0)
+                    reach[jmodel.idx_v:jmodel.idx_v + jmodel.nv, g] = rho
                 chain += float(np.linalg.norm(model.jointPlacements[joint].translation))
                 joint = model.parents[joint]
             roots.append(root)
@@ -56,17 +66,47 @@ class SweptCollisions:
 
     def motion_bounds(self, q_a, q_b) -> np.ndarray:
         """D_g for every collision item between two configurations."""
-        model = self.system.model
-        dq = np.abs(pin.difference(model, q_a, q_b))
-        bounds = dq @ self.reach
-        for g, (idx_q, rho) in enumerate(self.roots):
-            if idx_q >= 0:
-                translation = np.linalg.norm(q_b[idx_q:idx_q + 3] - q_a[idx_q:idx_q + 3])
-                qa = pin.Quaternion(q_a[idx_q + 6], *q_a[idx_q + 3:idx_q + 6])
-                qb = pin.Quaternion(q_b[idx_q + 6], *q_b[idx_q + 3:idx_q + 6])
-                angle = qa.angularDistance(qb)
-                bounds[g] += translation + angle * rho
+        dq = np.abs(pin.difference(self.system.model, q_a, q_b))
+        return dq @ self.reach + self._base_terms(q_a, q_b)
+
+    def pair_bounds(self, q_a, q_b, pairs) -> np.ndarray:
+        """D per pair (rows of `pairs`, an index array from `index`): how far the two items'
+        points can move relative to each other between two configurations."""
+        reach, same_base = self._pair_reach(pairs)
+        dq = np.abs(pin.difference(self.system.model, q_a, q_b))
+        bounds = dq @ reach
+        if self.free_q:
+            terms = self._base_terms(q_a, q_b)
+            bounds += np.where(same_base, 0.0, terms[pairs[:, 0]] + terms[pairs[:, 1]])
         return bounds
+
+    def _base_terms(self, q_a, q_b) -> np.ndarray:
+        """Per item, how far its free base's motion moves it: translation plus turn times rho."""
+        moved = np.zeros(len(self.free_q))
+        turned = np.zeros(len(self.free_q))
+        for k, idx_q in enumerate(self.free_q):
+            moved[k] = np.linalg.norm(q_b[idx_q:idx_q + 3] - q_a[idx_q:idx_q + 3])
+            qa = pin.Quaternion(q_a[idx_q + 6], *q_a[idx_q + 3:idx_q + 6])
+            qb = pin.Quaternion(q_b[idx_q + 6], *q_b[idx_q + 3:idx_q + 6])
+            turned[k] = qa.angularDistance(qb)
+        carried = self.root >= 0
+        out = np.zeros(len(self.root))
+        out[carried] = moved[self.root[carried]] + turned[self.root[carried]] * self.root_rho[carried]
+        return out
+
+    def _pair_reach(self, pairs):
+        """(nv x pairs reach without the dofs that move both items, pairs on one base)."""
+        key = ("reach", pairs.tobytes())
+        kept = self._indices.get(key)
+        if kept is None:
+            first, second = pairs[:, 0], pairs[:, 1]
+            moves = self.reach > 0.0                         # nv x items
+            both = moves[:, first] & moves[:, second]
+            reach = np.where(both, 0.0, self.reach[:, first] + self.reach[:, second])
+            same_base = (self.root[first] >= 0) & (self.root[first] == self.root[second])
+            kept = self._indices[key] = (reach, same_base)
+            self._trim()
+        return kept
 
     def index(self, pairs) -> np.ndarray:
         """The pairs as an n x 2 array (kept per list: a segment's list is asked for often)."""
@@ -76,9 +116,12 @@ class SweptCollisions:
         kept = self._indices.get(key)
         if kept is None or kept[0] is not pairs or len(kept[1]) != len(pairs):
             kept = self._indices[key] = (pairs, np.asarray(pairs, int).reshape(-1, 2))
-            if len(self._indices) > 64:
-                self._indices.pop(next(iter(self._indices)))
+            self._trim()
         return kept[1]
+
+    def _trim(self):
+        while len(self._indices) > 128:
+            self._indices.pop(next(iter(self._indices)))
 
     def chord(self, q_a, q_b, t: float) -> np.ndarray:
         """The executed path between two waypoints at fraction t: joints linear, free bodies'
@@ -116,10 +159,8 @@ class SweptCollisions:
             gaps[near] = self.distances.distances(frames, list(map(tuple, index[near].tolist())))
         return gaps
 
-    def uncleared(self, pairs, lower_a, lower_b, bounds: np.ndarray, margin) -> np.ndarray:
+    @staticmethod
+    def uncleared(lower_a, lower_b, pair_bounds: np.ndarray, margin) -> np.ndarray:
         """Rows of the pairs the certificate cannot clear on this segment (empty: clear)."""
-        if not len(pairs):
-            return np.zeros(0, int)
-        index = self.index(pairs)
-        worst = 0.5 * (lower_a + lower_b - bounds[index[:, 0]] - bounds[index[:, 1]])
+        worst = 0.5 * (lower_a + lower_b - pair_bounds)
         return np.flatnonzero(worst < margin - CERTIFICATE_SLACK)
