@@ -22,6 +22,7 @@ from .held import HeldContacts
 REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
 MIN_STEP = 1e-4            # of a segment: the closest two waypoints may be made
+SCREEN_SAMPLES = 8         # fractions of the way that screening looks at (SegmentBuilder.screen)
 WAYPOINT_SLACK = 1e-5      # m: a waypoint's distance may fall short of the margin by this
                            # (the posture solver's own feasibility tolerance)
 
@@ -97,10 +98,7 @@ class SegmentBuilder:
         coordinates), projected onto the held contacts and, with `rules.repair`, pushed off the
         pairs closer than the margin plus REPAIR_CLEARANCE."""
         s = 0.5 * (before.s + after.s)
-        if self._carry is not None:
-            guess = self._carry.interpolate(before.q, after.q, 0.5)
-        else:
-            guess = pin.interpolate(self.system.model, before.q, after.q, 0.5)
+        guess = self._interpolate(before.q, after.q, 0.5)
         held = rules.constraints(self.system, s)
         with profile.part("projection"):
             q, frames = self.projector.project(guess, held, rules.movable, rules.stiffness)
@@ -111,24 +109,31 @@ class SegmentBuilder:
         point = Waypoint(q, frames, rules.phase, s)
         point.lower = self._lower_bounds(rules, frames)
         if rules.repair and len(point.lower) and \
-                float(np.min(point.lower)) < self.margin + REPAIR_CLEARANCE - 1e-4:
+                float(np.min(point.lower)) < self.margin + REPAIR_CLEARANCE - 1e-4 and \
+                not len(self.sweep.passes_through(point.lower, rules.pairs)):
             with profile.part("repair"):
                 self._repair(rules, held, point)
         point.drift = held.drift(point.frames)
         return point
 
+    def _interpolate(self, q_a, q_b, s: float) -> np.ndarray:
+        """The segment's straight line: in the carried coordinates when it has them."""
+        if self._carry is not None:
+            return self._carry.interpolate(q_a, q_b, s)
+        return pin.interpolate(self.system.model, q_a, q_b, s)
+
     def _repair(self, rules, held, point):
         """The waypoint moved off the pairs closer than the margin plus REPAIR_CLEARANCE, the
         held contacts kept (projection.py): a straight path that grazes the floor or a link
-        bends around it. Left as it is when that fails but it keeps the margin anyway."""
+        bends around it (check_waypoint then says whether it keeps the margin). A waypoint
+        where a pair passes through (sweep.passes_through) is left alone: the straight path
+        goes through something there, and which side to go round is a question for the
+        sampling planner."""
         q, frames = self.projector.project(point.q, held, rules.movable, rules.stiffness,
                                            rules.pairs, self.margin + REPAIR_CLEARANCE)
         if q is not None:
             point.q, point.frames = q, frames
             point.lower = self._lower_bounds(rules, frames)
-        elif float(np.min(point.lower)) < self.margin - WAYPOINT_SLACK:
-            raise SegmentFailed(f"{rules.phase}: at {100 * point.s:.0f} % of the way the pairs "
-                                "that come too close cannot be pushed away")
 
     def _lower_bounds(self, rules, frames) -> np.ndarray:
         """Per pair of the rules, a lower bound of its distance: coal's for the pairs whose
@@ -181,6 +186,15 @@ class SegmentBuilder:
 
     def build(self, rules: Rules, q_from, q_to, first: Waypoint | None = None) -> list:
         """The checked waypoints of a segment, its first (and last) end included."""
+        self._use_coordinates(rules, q_from, q_to)
+        if first is not None:   # the previous segment's last waypoint, as this one's s = 0
+            start = Waypoint(first.q, first.frames, rules.phase, 0.0, drift=first.drift)
+        else:
+            start = self.exact(rules, q_from, 0.0)
+        end = self.exact(rules, q_to, 1.0)
+        return self.densify(rules, [start, end])
+
+    def _use_coordinates(self, rules, q_from, q_to):
         self._carry = None
         if rules.carried:
             carry = Carried(self.system, rules.held, rules.locations, q_from, q_to)
@@ -188,12 +202,29 @@ class SegmentBuilder:
                 raise SegmentFailed(f"{rules.phase}: the held contacts close a chain: the free "
                                     "bodies cannot simply be carried")
             self._carry = carry
-        if first is not None:   # the previous segment's last waypoint, as this one's s = 0
-            start = Waypoint(first.q, first.frames, rules.phase, 0.0, drift=first.drift)
-        else:
-            start = self.exact(rules, q_from, 0.0)
-        end = self.exact(rules, q_to, 1.0)
-        return self.densify(rules, [start, end])
+
+    def screen(self, rules: Rules, q_from, q_to):
+        """A quick look along a segment before it is built: its straight line at a few
+        fractions of the way, projected onto the held contacts; a pair that passes through
+        at one of them (sweep.passes_through: no push repairs that) fails the segment at
+        once instead of after its waypoints up to there are made and proven."""
+        self._use_coordinates(rules, q_from, q_to)
+        for k in range(1, SCREEN_SAMPLES):
+            s = k / SCREEN_SAMPLES
+            with profile.part("screening"):
+                q, frames = self.projector.project(self._interpolate(q_from, q_to, s),
+                                                   rules.constraints(self.system, s),
+                                                   rules.movable, rules.stiffness)
+                if q is None:   # the waypoints' own guesses may do better: left to them
+                    continue
+                lower = self.sweep.lower_bounds(frames, rules.pairs, 0.0)
+            through = self.sweep.passes_through(lower, rules.pairs) if len(lower) else []
+            if len(through):
+                row = through[int(np.argmin(lower[through]))]
+                raise SegmentFailed(f"{rules.phase}: the straight path goes through at "
+                                    f"{100 * s:.0f} % of the way: "
+                                    f"{self._pair_name(rules.pairs[row])} "
+                                    f"{lower[row] * 1e3:.1f} mm apart")
 
     # --- checks ---------------------------------------------------------------------------------
     def check_waypoint(self, rules: Rules, point: Waypoint):

@@ -189,6 +189,7 @@ class MotionPlanner:
             main.carried, main.stiffness = carried, stiffness
             before = ends["before"]
             try:
+                builder.screen(main, ends["from"], ends["to"])
                 points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
                                                           first=before[-1] if before else None))
                 if ends["approach"] is not None:
@@ -215,20 +216,17 @@ class MotionPlanner:
         for movable, stiffness in tries:
             # the pairs that come too close pushed away by the redundancy (projection.py)
             with profile.part("repair"):
-                lifted, _ = self.projector.project(q, held, movable, stiffness, rules.pairs,
-                                                   margin + REPAIR_CLEARANCE)
-            if lifted is None:   # as the held contacts alone put it, if that keeps the margin
-                with profile.part("projection"):
-                    lifted, frames = self.projector.project(q, held, movable, stiffness)
-                if lifted is None:
-                    continue
-                with profile.part("collision at waypoints"):
-                    lower = self.sweep.lower_bounds(frames, rules.pairs, margin)
-                if len(lower) and float(np.min(lower)) < margin - WAYPOINT_SLACK:
-                    row = int(np.argmin(lower))
-                    reason = (f"{self._pair_name(rules.pairs[row])} would be "
-                              f"{lower[row] * 1e3:.1f} mm apart")
-                    continue
+                lifted, frames = self.projector.project(q, held, movable, stiffness, rules.pairs,
+                                                        margin + REPAIR_CLEARANCE)
+            if lifted is None:
+                continue
+            with profile.part("collision at waypoints"):
+                lower = self.sweep.lower_bounds(frames, rules.pairs, margin)
+            if len(lower) and float(np.min(lower)) < margin - WAYPOINT_SLACK:
+                row = int(np.argmin(lower))
+                reason = (f"{self._pair_name(rules.pairs[row])} would be "
+                          f"{lower[row] * 1e3:.1f} mm apart")
+                continue
             rules.movable, rules.stiffness = movable, stiffness
             return lifted
         raise SegmentFailed(f"{rules.phase}: the pad cannot be moved "

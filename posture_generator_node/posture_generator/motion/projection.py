@@ -26,6 +26,10 @@ TOLERANCE = 1e-7       # m and rad: a projected waypoint's residual
 MAX_STEPS = 25
 DAMPING = 1e-6         # squared: keeps the step defined near singular arm configurations
 PUSH_TOLERANCE = 1e-4  # m: a pushed pair may end this much short of its target
+PUSH_BAND = 1e-3       # m beyond the target: pairs this near keep their distance in a push
+PUSH_PROGRESS = 1e-4   # m: a push that gains less in a step has gone as far as it can
+PUSH_STEP = 0.01       # m: the most one step asks a pair to move
+PUSH_DAMPING = 1e-4    # squared: the push's steps stay short where its rows are near-singular
 
 
 class Projector:
@@ -55,46 +59,64 @@ class Projector:
 
         movable: boolean mask over the tangent dofs allowed to change (None: all); stiffness:
         per tangent dof, how much a change of it costs against the others' (the step is the
-        least change in that weighted norm; None: all alike); pairs and target: the collision
-        pairs (System.geometries index pairs) to push to at least `target` apart (m), less
-        PUSH_TOLERANCE."""
+        least change in that weighted norm; None: all alike).
+
+        pairs and target: also push the collision pairs (System.geometries index pairs)
+        closer than `target` (m) towards it, in the null space of the held contacts (they
+        keep priority: the push takes what freedom they leave), as far as that freedom goes:
+        the result holds the contacts, and the pairs are at the target, or as far from it as
+        the push could get them before it stopped making progress (the caller checks the
+        margin)."""
         model = self.system.model
         q = self.clamp(q)
         scale = np.ones(model.nv) if stiffness is None else 1.0 / np.sqrt(stiffness)
         if movable is not None:
             scale = scale * movable
+        best, best_nearest = (None, None), -np.inf   # of the iterates that hold the contacts
         for _ in range(MAX_STEPS + 1):
             frames = Frames(self.system, q)
             values, jac = held.residual(frames)
             held_ok = not len(values) or np.max(np.abs(values)) < TOLERANCE
-            close = (self.distances.closer_than(frames, pairs, target - PUSH_TOLERANCE)
-                     if pairs else [])
-            if held_ok and not close:
-                return q, frames
-            if close:
-                push_values, push_jac = self._push_rows(frames, close, target)
-                values = np.concatenate([values, push_values])
-                jac = np.vstack([jac, push_jac])
-            q = self.clamp(pin.integrate(model, q, self._bounded_step(q, jac, scale, values)))
-        return None, None
+            push = self._push_rows(frames, pairs, target) if pairs else None
+            if push is None:
+                if held_ok:
+                    return q, frames
+            elif held_ok:
+                nearest = float(np.min(push[0])) + target
+                if nearest >= target - PUSH_TOLERANCE:
+                    return q, frames
+                if nearest < best_nearest + PUSH_PROGRESS:   # as far as the push goes
+                    return (q, frames) if nearest > best_nearest else best
+                best, best_nearest = (q, frames), nearest
+            step = self._bounded_step(q, jac, scale, values, push)
+            q = self.clamp(pin.integrate(model, q, step))
+        return best
 
-    def _push_rows(self, frames, close, target):
-        """Rows that move each pair of `close` to `target` along its witness normal."""
-        d, p1, p2, n = self.distances.compute(frames, close)
-        index = np.asarray(close, int)
+    def _push_rows(self, frames, pairs, target):
+        """(residuals, rows) of the pairs near the target: the ones closer than it move to it
+        along their witness normals, the ones just beyond it (PUSH_BAND) keep their distance,
+        so that pushing one pair does not bring another in; None when no pair is near."""
+        near = self.distances.closer_than(frames, pairs, target + PUSH_BAND)
+        if not near:
+            return None
+        d, p1, p2, n = self.distances.compute(frames, near)
+        index = np.asarray(near, int)
         mask = self.system.support_mask
         lin, ang = frames.columns[:3], frames.columns[3:]
         along = n @ lin
         rows = ((along + cross(p2, n) @ ang) * mask[self.item_joint[index[:, 1]]]
                 - (along + cross(p1, n) @ ang) * mask[self.item_joint[index[:, 0]]])
-        return d - target, rows
+        # a step asks at most PUSH_STEP of each pair: the witness normals are a first-order
+        # picture, poor for deep penetrations
+        return np.clip(d - target, -PUSH_STEP, 0.0), rows
 
-    def _bounded_step(self, q, jac, scale, values):
-        """The damped least-squares step, with the joints it would push beyond a limit held
-        there (a few rounds: holding one joint may make the step push another)."""
+    def _bounded_step(self, q, jac, scale, values, push=None):
+        """The damped least-squares step for the held contacts, plus the push's in their null
+        space, with the joints it would push beyond a limit held there (a few rounds: holding
+        one joint may make the step push another)."""
         step = np.zeros(len(scale))
         for _ in range(6):
-            step = self._step(jac * scale, scale, values)
+            step = self._step(jac * scale, scale, values, push)
             blocked = self._pushing_limits(q, step)
             if not blocked.any():
                 break
@@ -102,10 +124,26 @@ class Projector:
         return step
 
     @staticmethod
-    def _step(jac, scale, values):
-        gram = jac @ jac.T
-        gram[np.diag_indices_from(gram)] += DAMPING
-        return -scale * (jac.T @ np.linalg.solve(gram, values))
+    def _step(jac, scale, values, push=None):
+        """In the scaled dofs z (q's change is scale * z): the least z that zeroes the
+        linearised held residual, plus the least change within its null space that moves the
+        pushed pairs to their targets (linearised after the first part)."""
+        if len(values):
+            gram = jac @ jac.T
+            gram[np.diag_indices_from(gram)] += DAMPING
+            solve = np.linalg.solve
+            z = -(jac.T @ solve(gram, values))
+        else:
+            z = np.zeros(len(scale))
+        if push is not None:
+            residual, rows = push
+            rows = rows * scale
+            if len(values):   # the rows as seen through the held contacts' null space
+                rows = rows - (rows @ jac.T) @ np.linalg.solve(gram, jac)
+            push_gram = rows @ rows.T
+            push_gram[np.diag_indices_from(push_gram)] += PUSH_DAMPING
+            z = z - rows.T @ np.linalg.solve(push_gram, residual + rows @ z)
+        return scale * z
 
     def _pushing_limits(self, q, step) -> np.ndarray:
         """Tangent dofs at a joint limit that `step` pushes further out."""

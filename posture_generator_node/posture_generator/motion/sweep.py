@@ -36,6 +36,7 @@ class SweptCollisions:
         self.root = np.array([self.free_q.index(idx) if idx >= 0 else -1 for idx, _ in roots],
                              int)
         self.root_rho = np.array([rho for _, rho in roots])
+        self.thickness = np.array([_half_thickness(g.shape) for g in system.geometries])
 
     def _reach_bounds(self):
         """reach[i, g]: rho of tangent dof i for item g (0 when dof i does not move g); roots:
@@ -134,6 +135,14 @@ class SweptCollisions:
             q[idx_q + 3:idx_q + 7] = [turn.x, turn.y, turn.z, turn.w]
         return q
 
+    def passes_through(self, lower, pairs) -> np.ndarray:
+        """Rows of the pairs (lower bounds `lower`) that penetrate deeper than the thinner item's
+        half thickness: one item is then across the other, not grazing it, and pushing them
+        apart has no side to prefer."""
+        index = self.index(pairs)
+        depth = np.minimum(self.thickness[index[:, 0]], self.thickness[index[:, 1]])
+        return np.flatnonzero(lower < -depth)
+
     def measured_motion(self, frames_a, frames_b) -> float:
         """Largest displacement of a collision item between two configurations: its centre's
         plus its turn times its bounding radius (a measure for spacing waypoints, not a bound
@@ -164,3 +173,25 @@ class SweptCollisions:
         """Rows of the pairs the certificate cannot clear on this segment (empty: clear)."""
         worst = 0.5 * (lower_a + lower_b - pair_bounds)
         return np.flatnonzero(worst < margin - CERTIFICATE_SLACK)
+
+
+def _half_thickness(shape) -> float:
+    """Half the thinnest extent of a shape around its centre (its inscribed radius for a
+    convex mesh): how deep another body may sink into it and still be on one side of it."""
+    import coal
+    if isinstance(shape, (coal.Capsule, coal.Sphere)):
+        return float(shape.radius)
+    if isinstance(shape, coal.Box):
+        return float(np.min(shape.halfSide))
+    if isinstance(shape, coal.Cylinder):
+        return float(min(shape.radius, shape.halfLength))
+    if isinstance(shape, coal.ConvexBase):
+        from scipy.spatial import ConvexHull, QhullError
+        points = np.asarray(shape.points())
+        try:
+            hull = ConvexHull(points)
+        except (QhullError, ValueError):
+            return 0.0
+        centre = points[hull.vertices].mean(axis=0)
+        return float(max(np.min(-(hull.equations[:, :3] @ centre + hull.equations[:, 3])), 0.0))
+    return 0.0
