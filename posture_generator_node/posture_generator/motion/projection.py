@@ -25,7 +25,8 @@ from .frames import Frames
 TOLERANCE = 1e-7       # m and rad: a projected waypoint's residual
 MAX_STEPS = 25
 DAMPING = 1e-6         # squared: keeps the step defined near singular arm configurations
-PUSH_TOLERANCE = 1e-4  # m: a pushed pair may end this much short of its target
+PUSH_TOLERANCE = 5e-4  # m: a pushed pair may end this much short of its target
+PUSH_STEPS = 8         # Gauss-Newton steps that push; the held contacts alone after them
 PUSH_BAND = 1e-3       # m beyond the target: pairs this near keep their distance in a push
 PUSH_PROGRESS = 1e-4   # m: a push that gains less in a step has gone as far as it can
 PUSH_STEP = 0.01       # m: the most one step asks a pair to move
@@ -72,15 +73,16 @@ class Projector:
         scale = np.ones(model.nv) if stiffness is None else 1.0 / np.sqrt(stiffness)
         if movable is not None:
             scale = scale * movable
-        best, best_nearest = (None, None), -np.inf   # of the iterates that hold the contacts
-        for _ in range(MAX_STEPS + 1):
+        best, best_nearest = None, -np.inf   # of the pushed iterates that hold the contacts
+        for step_number in range(MAX_STEPS + 1):
             frames = Frames(self.system, q)
             values, jac = held.residual(frames)
             held_ok = not len(values) or np.max(np.abs(values)) < TOLERANCE
-            push = self._push_rows(frames, pairs, target) if pairs else None
+            pushing = pairs and step_number < PUSH_STEPS
+            push = self._push_rows(frames, pairs, target) if pushing else None
             if push is None:
-                if held_ok:
-                    return q, frames
+                if held_ok:   # the push's best iterate unless this one went as far
+                    return best if best is not None and step_number >= PUSH_STEPS else (q, frames)
             elif held_ok:
                 nearest = float(np.min(push[0])) + target
                 if nearest >= target - PUSH_TOLERANCE:
@@ -90,7 +92,7 @@ class Projector:
                 best, best_nearest = (q, frames), nearest
             step = self._bounded_step(q, jac, scale, values, push)
             q = self.clamp(pin.integrate(model, q, step))
-        return best
+        return best if best is not None else (None, None)
 
     def _push_rows(self, frames, pairs, target):
         """(residuals, rows) of the pairs near the target: the ones closer than it move to it
