@@ -18,6 +18,7 @@ class Frames:
         self.q = q
         self._columns = self._frames = self._geometry = None
         self._centres = self._rotations = None
+        self._boxes = None
 
     def _kinematics(self):
         """Joint Jacobians and frame placements (copies: the shared data is overwritten by
@@ -77,6 +78,16 @@ class Frames:
         if self._rotations is None:
             self._homogeneous()
         return self._rotations
+
+    def boxes(self, local_centres: np.ndarray, local_halves: np.ndarray):
+        """Every collision item's world axis-aligned bounding box (centres, half extents),
+        from the boxes in the items' own frames."""
+        if self._boxes is None:
+            rotations = self.rotations
+            centres = self.centres + np.einsum("nij,nj->ni", rotations, local_centres)
+            halves = np.einsum("nij,nj->ni", np.abs(rotations), local_halves)
+            self._boxes = centres, halves
+        return self._boxes
 
     def gravity_torque(self) -> np.ndarray:
         system = self.system

@@ -22,6 +22,7 @@ from .held import HeldContacts
 REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
 MIN_STEP = 1e-4            # of a segment: the closest two waypoints may be made
+WAYPOINT_REACH = 0.02      # m beyond the margin: pairs whose distance a waypoint computes
 SCREEN_SAMPLES = 8         # fractions of the way that screening looks at (SegmentBuilder.screen)
 WAYPOINT_SLACK = 1e-5      # m: a waypoint's distance may fall short of the margin by this
                            # (the posture solver's own feasibility tolerance)
@@ -82,6 +83,7 @@ class Waypoint:
     pair: tuple | None = None
     drift: float = 0.0
     lower: np.ndarray | None = None    # per collision pair: a lower bound of its distance
+    exact: np.ndarray | None = None    # per collision pair: lower is coal's distance
     checked: bool = False              # check_waypoint passed
 
 
@@ -107,7 +109,7 @@ class SegmentBuilder:
                                 f"{100 * s:.0f} % of the way (no projection converged: a joint "
                                 "limit or the arms' reach)")
         point = Waypoint(q, frames, rules.phase, s)
-        point.lower = self._lower_bounds(rules, frames)
+        point.lower, point.exact = self._lower_bounds(rules, frames)
         if rules.repair and len(point.lower) and \
                 float(np.min(point.lower)) < self.margin + REPAIR_CLEARANCE - 1e-4 and \
                 not len(self.sweep.passes_through(point.lower, rules.pairs)):
@@ -133,14 +135,16 @@ class SegmentBuilder:
                                            rules.pairs, self.margin + REPAIR_CLEARANCE)
         if q is not None:
             point.q, point.frames = q, frames
-            point.lower = self._lower_bounds(rules, frames)
+            point.lower, point.exact = self._lower_bounds(rules, frames)
 
-    def _lower_bounds(self, rules, frames) -> np.ndarray:
-        """Per pair of the rules, a lower bound of its distance: coal's for the pairs whose
-        bounding spheres are near enough to matter for the gaps' certificates."""
+    def _lower_bounds(self, rules, frames):
+        """Per pair of the rules, a lower bound of its distance, and whether it is coal's:
+        coal's for the pairs whose bounding spheres are within WAYPOINT_REACH of the margin
+        (the others' sphere gaps are replaced by coal's distances when a gap's certificate
+        needs them, _check_chord)."""
         with profile.part("collision at waypoints"):
-            return self.sweep.lower_bounds(frames, rules.pairs,
-                                           self.margin + 2.5 * self.options.spacing)
+            return self.sweep.lower_bounds(frames, rules.pairs, self.margin + WAYPOINT_REACH,
+                                           with_exact=True)
 
     def exact(self, rules: Rules, q, s: float) -> Waypoint:
         """A segment's end as it is (not projected again): the two postures are the motion's
@@ -217,7 +221,7 @@ class SegmentBuilder:
                                                    rules.movable, rules.stiffness)
                 if q is None:   # the waypoints' own guesses may do better: left to them
                     continue
-                lower = self.sweep.lower_bounds(frames, rules.pairs, 0.0)
+                lower = self.sweep.lower_bounds(frames, rules.pairs, self.margin)
             through = self.sweep.passes_through(lower, rules.pairs) if len(lower) else []
             if len(through):
                 row = through[int(np.argmin(lower[through]))]
@@ -244,7 +248,7 @@ class SegmentBuilder:
         point.margin, point.forces, point.torques = margin, forces, torques
         self._guess = forces
         if point.lower is None:
-            point.lower = self._lower_bounds(rules, point.frames)
+            point.lower, point.exact = self._lower_bounds(rules, point.frames)
         if len(point.lower):
             row = int(np.argmin(point.lower))
             pair, distance = rules.pairs[row], float(point.lower[row])
@@ -268,6 +272,12 @@ class SegmentBuilder:
         pairs = self.sweep.index(rules.pairs)[rows]
         bounds = self.sweep.pair_bounds(q_a, q_b, pairs)
         failing = self.sweep.uncleared(lower_a, lower_b, bounds, self.margin)
+        if depth == 0 and len(failing):   # the waypoints' sphere gaps made exact where needed
+            for point in (prev, nxt):
+                self.sweep.refine(point.frames, rules.pairs, point.lower, point.exact,
+                                  rows[failing])
+            failing = failing[self.sweep.uncleared(lower_a[failing], lower_b[failing],
+                                                   bounds[failing], self.margin)]
         if not len(failing):
             return
         rows, lower_a, lower_b = rows[failing], lower_a[failing], lower_b[failing]

@@ -18,9 +18,8 @@ rather than a QP solver whose objective (e.g. least-squares forces) the question
 import numpy as np
 from scipy.optimize import linprog
 
-from ..core.constraints import contact_points
+from ..core.curvature import cross
 from . import profile
-from ..core.spatial import skew
 
 FACETS = 8
 MAX_MARGIN = 50.0       # N: beyond this the margin is reported as this
@@ -81,12 +80,14 @@ class StabilityCheck:
         """Static torques tau = G + T f, and the cone facets (cone f + s <= bound)."""
         nv, nf = self.system.model.nv, 12 * len(contacts)
         lin, ang = frames.columns[:3].T, frames.columns[3:].T          # nv x 3
-        torque = np.zeros((nv, nf))
+        torque = np.empty((nv, nf))
         cone = np.zeros((FACETS * 4 * len(contacts), nf))
-        bound = np.zeros(len(cone))
+        bound = np.empty(len(cone))
         for k, contact in enumerate(contacts):
-            points = contact_points(frames, contact)
-            normal = frames.frame(contact.a.frame_id).rotation[:, 2]
+            placement = frames.frame(contact.a.frame_id)
+            rotation = placement.rotation
+            points = contact.a.corners @ rotation.T + placement.translation   # 4 x 3
+            normal = rotation[:, 2]
             t1 = np.cross(normal, [1.0, 0.0, 0.0])
             if np.linalg.norm(t1) < 0.3:
                 t1 = np.cross(normal, [0.0, 1.0, 0.0])
@@ -94,13 +95,12 @@ class StabilityCheck:
             t2 = np.cross(normal, t1)
             facets = (np.cos(_ANGLES)[:, None] * t1 + np.sin(_ANGLES)[:, None] * t2
                       - contact.mu * COS_HALF_FACET * normal)                 # FACETS x 3
-            sign = self.signs[contact.id][:, None]
-            for corner, point in enumerate(points):
-                col = 12 * k + 3 * corner
-                torque[:, col:col + 3] = sign * (lin + ang @ skew(point))
-                rows = slice(FACETS * (4 * k + corner), FACETS * (4 * k + corner + 1))
-                cone[rows, col:col + 3] = facets
-                bound[rows] = contact.mu * COS_HALF_FACET * contact.adhesion / 4.0
+            # each corner's columns: the dof's twist moving the corner, (v + w x p) per dof
+            moved = lin[:, None, :] + cross(ang[:, None, :], points[None, :, :])   # nv x 4 x 3
+            torque[:, 12 * k:12 * k + 12] = self.signs[contact.id][:, None] * moved.reshape(nv, 12)
+            rows = slice(4 * FACETS * k, 4 * FACETS * (k + 1))
+            cone[rows, 12 * k:12 * k + 12] = np.kron(np.eye(4), facets)
+            bound[rows] = contact.mu * COS_HALF_FACET * contact.adhesion / 4.0
         return torque, cone, bound
 
     def _linear_program(self, contacts, gravity, torque, cone, cone_bound):

@@ -37,6 +37,7 @@ class SweptCollisions:
                              int)
         self.root_rho = np.array([rho for _, rho in roots])
         self.thickness = np.array([_half_thickness(g.shape) for g in system.geometries])
+        self.box_centres, self.box_halves = _local_boxes(system.geometries)
 
     def _reach_bounds(self):
         """reach[i, g]: rho of tangent dof i for item g (0 when dof i does not move g); roots:
@@ -154,19 +155,37 @@ class SweptCollisions:
         angles = np.arccos(np.clip(cos, -1.0, 1.0))
         return float(np.max(np.linalg.norm(centres_b - centres_a, axis=1) + angles * self.radii))
 
-    def lower_bounds(self, frames, pairs, reach: float) -> np.ndarray:
+    def lower_bounds(self, frames, pairs, reach: float, with_exact: bool = False):
         """Per pair (in order), a lower bound of its signed distance: coal's distance for the
-        pairs whose bounding spheres are within `reach` (m), the sphere gap for the others."""
+        pairs whose bounding volumes (sphere and world axis-aligned box) are within `reach`
+        (m) of each other, the larger of the two volumes' gaps for the others (with_exact:
+        also the mask of the pairs that have coal's)."""
         if not len(pairs):
-            return np.zeros(0)
+            return (np.zeros(0), np.zeros(0, bool)) if with_exact else np.zeros(0)
         centres = frames.centres
         index = self.index(pairs)
-        gaps = (np.linalg.norm(centres[index[:, 0]] - centres[index[:, 1]], axis=1)
-                - self.radii[index[:, 0]] - self.radii[index[:, 1]])
-        near = np.flatnonzero(gaps < reach)
+        first, second = index[:, 0], index[:, 1]
+        offset = centres[first] - centres[second]
+        gaps = (np.sqrt(np.einsum("ij,ij->i", offset, offset))
+                - self.radii[first] - self.radii[second])
+        box_centres, box_halves = frames.boxes(self.box_centres, self.box_halves)
+        apart = np.maximum(np.abs(box_centres[first] - box_centres[second])
+                           - box_halves[first] - box_halves[second], 0.0)
+        gaps = np.maximum(gaps, np.sqrt(np.einsum("ij,ij->i", apart, apart)))
+        exact = gaps < reach
+        near = np.flatnonzero(exact)
         if len(near):
             gaps[near] = self.distances.distances(frames, list(map(tuple, index[near].tolist())))
-        return gaps
+        return (gaps, exact) if with_exact else gaps
+
+    def refine(self, frames, pairs, lower, exact, rows):
+        """coal's distances, in place of the sphere gaps, for the pairs of `rows` that lack
+        them (lower and exact as lower_bounds gave them, updated)."""
+        rows = rows[~exact[rows]]
+        if len(rows):
+            index = self.index(pairs)[rows]
+            lower[rows] = self.distances.distances(frames, list(map(tuple, index.tolist())))
+            exact[rows] = True
 
     @staticmethod
     def uncleared(lower_a, lower_b, pair_bounds: np.ndarray, margin) -> np.ndarray:
@@ -195,3 +214,13 @@ def _half_thickness(shape) -> float:
         centre = points[hull.vertices].mean(axis=0)
         return float(max(np.min(-(hull.equations[:, :3] @ centre + hull.equations[:, 3])), 0.0))
     return 0.0
+
+
+def _local_boxes(items):
+    """(centres, half extents) of every item's bounding box in its own frame (coal's)."""
+    centres, halves = np.zeros((len(items), 3)), np.zeros((len(items), 3))
+    for k, item in enumerate(items):
+        item.shape.computeLocalAABB()
+        low, high = np.asarray(item.shape.aabb_local.min_), np.asarray(item.shape.aabb_local.max_)
+        centres[k], halves[k] = 0.5 * (low + high), 0.5 * (high - low)
+    return centres, halves
