@@ -66,12 +66,15 @@ class Carried:
         q = self.q_ref.copy()
         q[self.idx_q] = np.asarray(x, float)
         for root, contact, is_a in self.chain:
-            pin.framesForwardKinematics(model, data, q)
+            # the placements this body's pose depends on: its holder's surface and its own
+            pin.forwardKinematics(model, data, q)
+            mine, other = (contact.a, contact.b) if is_a else (contact.b, contact.a)
+            other_frame = pin.updateFramePlacement(model, data, other.frame_id)
+            mine_frame = pin.updateFramePlacement(model, data, mine.frame_id)
             loc = self.locations[contact.id]
             relation = pin.SE3(rot_z(loc[2]) @ FLIP_X, np.array([loc[0], loc[1], 0.0]))
-            mine, other = (contact.a, contact.b) if is_a else (contact.b, contact.a)
-            target = data.oMf[other.frame_id] * (relation if is_a else relation.inverse())
-            relative = data.oMi[root].actInv(data.oMf[mine.frame_id])
+            target = other_frame * (relation if is_a else relation.inverse())
+            relative = data.oMi[root].actInv(mine_frame)
             idx = model.joints[root].idx_q
             q[idx:idx + 7] = pin.SE3ToXYZQUAT(target * relative.inverse())
         return q

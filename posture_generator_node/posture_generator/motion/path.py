@@ -269,8 +269,7 @@ class SegmentBuilder:
             self._check_chord(rules, prev.q, nxt.q, prev.lower, nxt.lower, rows, 0, prev, nxt)
 
     def _check_chord(self, rules, q_a, q_b, lower_a, lower_b, rows, depth, prev, nxt):
-        pairs = self.sweep.index(rules.pairs)[rows]
-        bounds = self.sweep.pair_bounds(q_a, q_b, pairs)
+        bounds = self.sweep.pair_bounds(q_a, q_b, rules.pairs, rows)
         failing = self.sweep.uncleared(lower_a, lower_b, bounds, self.margin)
         if depth == 0 and len(failing):   # the waypoints' sphere gaps made exact where needed
             for point in (prev, nxt):
@@ -288,7 +287,7 @@ class SegmentBuilder:
         self._check_time()
         q_mid = self.sweep.chord(q_a, q_b, 0.5)
         frames = Frames(self.system, q_mid)
-        lower_mid = self.sweep.lower_bounds(frames, self.sweep.index(rules.pairs)[rows], np.inf)
+        lower_mid = self.sweep.distances_of(frames, rules.pairs, rows)
         worst = int(np.argmin(lower_mid))
         if lower_mid[worst] < self.margin - WAYPOINT_SLACK:
             raise GapNotClear(f"{rules.phase}: collision between {100 * prev.s:.1f} % and "

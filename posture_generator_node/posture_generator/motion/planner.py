@@ -45,9 +45,9 @@ class MotionPlanner:
 
     def __init__(self, system):
         self.system = system
-        self.projector = Projector(system)
-        self.stability = StabilityCheck(system)
         self.sweep = SweptCollisions(system)
+        self.projector = Projector(system, self.sweep)
+        self.stability = StabilityCheck(system)
         self._sampler = None
         # The direct path moves free bodies (objects, floating bases) along the straight line
         # between their two poses and lets the robots follow: the projection changes their dofs

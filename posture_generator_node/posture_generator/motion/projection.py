@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from ..core.constraints import PairDistances
 from ..core.curvature import cross
+from . import profile
 from .frames import Frames
 
 TOLERANCE = 1e-7       # m and rad: a projected waypoint's residual
@@ -34,8 +35,8 @@ PUSH_DAMPING = 1e-4    # squared: the push's steps stay short where its rows are
 
 
 class Projector:
-    def __init__(self, system):
-        self.system = system
+    def __init__(self, system, sweep):
+        self.system, self.sweep = system, sweep
         model = system.model
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
@@ -75,6 +76,7 @@ class Projector:
             scale = scale * movable
         best, best_nearest = None, -np.inf   # of the pushed iterates that hold the contacts
         for step_number in range(MAX_STEPS + 1):
+            profile.count("pushed steps" if pairs else "projection steps")
             frames = Frames(self.system, q)
             values, jac = held.residual(frames)
             held_ok = not len(values) or np.max(np.abs(values)) < TOLERANCE
@@ -98,11 +100,12 @@ class Projector:
         """(residuals, rows) of the pairs near the target: the ones closer than it move to it
         along their witness normals, the ones just beyond it (PUSH_BAND) keep their distance,
         so that pushing one pair does not bring another in; None when no pair is near."""
-        near = self.distances.closer_than(frames, pairs, target + PUSH_BAND)
-        if not near:
+        lower = self.sweep.lower_bounds(frames, pairs, target + PUSH_BAND)
+        rows = np.flatnonzero(lower < target + PUSH_BAND)
+        if not len(rows):
             return None
-        d, p1, p2, n = self.distances.compute(frames, near)
-        index = np.asarray(near, int)
+        index = self.sweep.pair_set(pairs).index[rows]
+        d, p1, p2, n = self.distances.compute(frames, list(map(tuple, index.tolist())))
         mask = self.system.support_mask
         lin, ang = frames.columns[:3], frames.columns[3:]
         along = n @ lin

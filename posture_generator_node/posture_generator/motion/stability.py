@@ -26,6 +26,7 @@ MAX_MARGIN = 50.0       # N: beyond this the margin is reported as this
 MAX_FORCE = 1e5         # N per corner component: keeps the LP bounded
 COS_HALF_FACET = float(np.cos(np.pi / FACETS))
 _ANGLES = 2.0 * np.pi * np.arange(FACETS) / FACETS
+_CORNERS = np.arange(4)
 
 
 class StabilityCheck:
@@ -64,8 +65,7 @@ class StabilityCheck:
         else:
             f0 = np.zeros(nf)
         if len(u) and nf:
-            correction, *_ = np.linalg.lstsq(torque[u], -gravity[u] - torque[u] @ f0, rcond=None)
-            f = f0 + correction
+            f = f0 + _least_change(torque[u], -gravity[u] - torque[u] @ f0)
             balanced = np.max(np.abs(torque[u] @ f + gravity[u])) < 1e-6
         else:
             f, balanced = f0, not len(u)
@@ -88,18 +88,20 @@ class StabilityCheck:
             rotation = placement.rotation
             points = contact.a.corners @ rotation.T + placement.translation   # 4 x 3
             normal = rotation[:, 2]
-            t1 = np.cross(normal, [1.0, 0.0, 0.0])
-            if np.linalg.norm(t1) < 0.3:
-                t1 = np.cross(normal, [0.0, 1.0, 0.0])
-            t1 /= np.linalg.norm(t1)
-            t2 = np.cross(normal, t1)
+            t1 = np.array([0.0, normal[2], -normal[1]])        # normal x (1, 0, 0)
+            if t1 @ t1 < 0.09:
+                t1 = np.array([-normal[2], 0.0, normal[0]])    # normal x (0, 1, 0)
+            t1 /= np.sqrt(t1 @ t1)
+            t2 = cross(normal, t1)
             facets = (np.cos(_ANGLES)[:, None] * t1 + np.sin(_ANGLES)[:, None] * t2
                       - contact.mu * COS_HALF_FACET * normal)                 # FACETS x 3
             # each corner's columns: the dof's twist moving the corner, (v + w x p) per dof
             moved = lin[:, None, :] + cross(ang[:, None, :], points[None, :, :])   # nv x 4 x 3
             torque[:, 12 * k:12 * k + 12] = self.signs[contact.id][:, None] * moved.reshape(nv, 12)
             rows = slice(4 * FACETS * k, 4 * FACETS * (k + 1))
-            cone[rows, 12 * k:12 * k + 12] = np.kron(np.eye(4), facets)
+            block = cone[rows, 12 * k:12 * k + 12].reshape(4, FACETS, 4, 3)
+            block[_CORNERS, :, _CORNERS, :] = facets          # the same facets at each corner
+            cone[rows, 12 * k:12 * k + 12] = block.reshape(4 * FACETS, 12)
             bound[rows] = contact.mu * COS_HALF_FACET * contact.adhesion / 4.0
         return torque, cone, bound
 
@@ -127,3 +129,13 @@ class StabilityCheck:
     @staticmethod
     def _by_contact(contacts, f):
         return {c.id: f[12 * k:12 * k + 12].reshape(4, 3) for k, c in enumerate(contacts)}
+
+
+def _least_change(matrix, rhs) -> np.ndarray:
+    """The least-norm x with matrix x = rhs (normal equations of the few equilibrium rows;
+    least squares when they are dependent)."""
+    gram = matrix @ matrix.T
+    try:
+        return matrix.T @ np.linalg.solve(gram + 1e-12 * np.trace(gram) * np.eye(len(gram)), rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(matrix, rhs, rcond=None)[0]

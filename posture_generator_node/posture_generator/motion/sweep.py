@@ -36,6 +36,9 @@ class SweptCollisions:
         self.root = np.array([self.free_q.index(idx) if idx >= 0 else -1 for idx, _ in roots],
                              int)
         self.root_rho = np.array([rho for _, rho in roots])
+        self.free_index = np.array([[idx + k for k in range(7)] for idx in self.free_q],
+                                   int).reshape(-1, 7)
+        self.carried_items = self.root >= 0
         self.thickness = np.array([_half_thickness(g.shape) for g in system.geometries])
         self.box_centres, self.box_halves = _local_boxes(system.geometries)
 
@@ -66,64 +69,42 @@ class SweptCollisions:
             roots.append(root)
         return reach, roots
 
-    def motion_bounds(self, q_a, q_b) -> np.ndarray:
-        """D_g for every collision item between two configurations."""
-        dq = np.abs(pin.difference(self.system.model, q_a, q_b))
-        return dq @ self.reach + self._base_terms(q_a, q_b)
-
-    def pair_bounds(self, q_a, q_b, pairs) -> np.ndarray:
-        """D per pair (rows of `pairs`, an index array from `index`): how far the two items'
-        points can move relative to each other between two configurations."""
-        reach, same_base = self._pair_reach(pairs)
+    def pair_bounds(self, q_a, q_b, pairs, rows=None) -> np.ndarray:
+        """D per pair of the list `pairs` (or of its `rows`): how far the two items' points
+        can move relative to each other between two configurations."""
+        kept = self.pair_set(pairs)
+        reach, same_base, first, second = kept.reach, kept.same_base, kept.first, kept.second
+        if rows is not None:
+            reach, same_base, first, second = reach[:, rows], same_base[rows], first[rows], \
+                second[rows]
         dq = np.abs(pin.difference(self.system.model, q_a, q_b))
         bounds = dq @ reach
         if self.free_q:
             terms = self._base_terms(q_a, q_b)
-            bounds += np.where(same_base, 0.0, terms[pairs[:, 0]] + terms[pairs[:, 1]])
+            bounds += np.where(same_base, 0.0, terms[first] + terms[second])
         return bounds
 
     def _base_terms(self, q_a, q_b) -> np.ndarray:
-        """Per item, how far its free base's motion moves it: translation plus turn times rho."""
-        moved = np.zeros(len(self.free_q))
-        turned = np.zeros(len(self.free_q))
-        for k, idx_q in enumerate(self.free_q):
-            moved[k] = np.linalg.norm(q_b[idx_q:idx_q + 3] - q_a[idx_q:idx_q + 3])
-            qa = pin.Quaternion(q_a[idx_q + 6], *q_a[idx_q + 3:idx_q + 6])
-            qb = pin.Quaternion(q_b[idx_q + 6], *q_b[idx_q + 3:idx_q + 6])
-            turned[k] = qa.angularDistance(qb)
-        carried = self.root >= 0
+        """Per item, how far its free base's motion moves it: translation plus turn times rho
+        (the turn: the angle between the two orientations, along the shortest arc)."""
+        free = self.free_index
+        moved = np.linalg.norm(q_b[free[:, :3]] - q_a[free[:, :3]], axis=1)
+        cosine = np.abs(np.einsum("ij,ij->i", q_a[free[:, 3:]], q_b[free[:, 3:]]))
+        turned = 2.0 * np.arccos(np.minimum(cosine, 1.0))
         out = np.zeros(len(self.root))
+        carried = self.carried_items
         out[carried] = moved[self.root[carried]] + turned[self.root[carried]] * self.root_rho[carried]
         return out
 
-    def _pair_reach(self, pairs):
-        """(nv x pairs reach without the dofs that move both items, pairs on one base)."""
-        key = ("reach", pairs.tobytes())
-        kept = self._indices.get(key)
-        if kept is None:
-            first, second = pairs[:, 0], pairs[:, 1]
-            moves = self.reach > 0.0                         # nv x items
-            both = moves[:, first] & moves[:, second]
-            reach = np.where(both, 0.0, self.reach[:, first] + self.reach[:, second])
-            same_base = (self.root[first] >= 0) & (self.root[first] == self.root[second])
-            kept = self._indices[key] = (reach, same_base)
-            self._trim()
-        return kept
-
-    def index(self, pairs) -> np.ndarray:
-        """The pairs as an n x 2 array (kept per list: a segment's list is asked for often)."""
-        if isinstance(pairs, np.ndarray):
-            return pairs
+    def pair_set(self, pairs) -> "PairSet":
+        """The arrays of a pair list, kept per list (a segment's list is asked for often)."""
         key = id(pairs)
         kept = self._indices.get(key)
-        if kept is None or kept[0] is not pairs or len(kept[1]) != len(pairs):
-            kept = self._indices[key] = (pairs, np.asarray(pairs, int).reshape(-1, 2))
-            self._trim()
-        return kept[1]
-
-    def _trim(self):
-        while len(self._indices) > 128:
-            self._indices.pop(next(iter(self._indices)))
+        if kept is None or kept.pairs is not pairs:
+            kept = self._indices[key] = PairSet(self, pairs)
+            while len(self._indices) > 64:
+                self._indices.pop(next(iter(self._indices)))
+        return kept
 
     def chord(self, q_a, q_b, t: float) -> np.ndarray:
         """The executed path between two waypoints at fraction t: joints linear, free bodies'
@@ -140,9 +121,7 @@ class SweptCollisions:
         """Rows of the pairs (lower bounds `lower`) that penetrate deeper than the thinner item's
         half thickness: one item is then across the other, not grazing it, and pushing them
         apart has no side to prefer."""
-        index = self.index(pairs)
-        depth = np.minimum(self.thickness[index[:, 0]], self.thickness[index[:, 1]])
-        return np.flatnonzero(lower < -depth)
+        return np.flatnonzero(lower < -self.pair_set(pairs).depth)
 
     def measured_motion(self, frames_a, frames_b) -> float:
         """Largest displacement of a collision item between two configurations: its centre's
@@ -163,11 +142,10 @@ class SweptCollisions:
         if not len(pairs):
             return (np.zeros(0), np.zeros(0, bool)) if with_exact else np.zeros(0)
         centres = frames.centres
-        index = self.index(pairs)
-        first, second = index[:, 0], index[:, 1]
+        kept = self.pair_set(pairs)
+        index, first, second = kept.index, kept.first, kept.second
         offset = centres[first] - centres[second]
-        gaps = (np.sqrt(np.einsum("ij,ij->i", offset, offset))
-                - self.radii[first] - self.radii[second])
+        gaps = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - kept.radii
         box_centres, box_halves = frames.boxes(self.box_centres, self.box_halves)
         apart = np.maximum(np.abs(box_centres[first] - box_centres[second])
                            - box_halves[first] - box_halves[second], 0.0)
@@ -183,15 +161,36 @@ class SweptCollisions:
         them (lower and exact as lower_bounds gave them, updated)."""
         rows = rows[~exact[rows]]
         if len(rows):
-            index = self.index(pairs)[rows]
-            lower[rows] = self.distances.distances(frames, list(map(tuple, index.tolist())))
+            lower[rows] = self.distances_of(frames, pairs, rows)
             exact[rows] = True
+
+    def distances_of(self, frames, pairs, rows) -> np.ndarray:
+        """coal's distances of the pairs of `rows`."""
+        index = self.pair_set(pairs).index[rows]
+        return self.distances.distances(frames, list(map(tuple, index.tolist())))
 
     @staticmethod
     def uncleared(lower_a, lower_b, pair_bounds: np.ndarray, margin) -> np.ndarray:
         """Rows of the pairs the certificate cannot clear on this segment (empty: clear)."""
         worst = 0.5 * (lower_a + lower_b - pair_bounds)
         return np.flatnonzero(worst < margin - CERTIFICATE_SLACK)
+
+
+class PairSet:
+    """A list of collision pairs as arrays: the items, their radii's sum, the reach of every
+    dof that moves one item but not the other (nv x pairs), whether both ride on one free
+    base, how deep they may sink into each other before one is across the other."""
+
+    def __init__(self, sweep, pairs):
+        self.pairs = pairs
+        self.index = np.asarray(pairs, int).reshape(-1, 2)
+        first, second = self.first, self.second = self.index[:, 0], self.index[:, 1]
+        self.radii = sweep.radii[first] + sweep.radii[second]
+        moves = sweep.reach > 0.0                                   # nv x items
+        both = moves[:, first] & moves[:, second]
+        self.reach = np.where(both, 0.0, sweep.reach[:, first] + sweep.reach[:, second])
+        self.same_base = (sweep.root[first] >= 0) & (sweep.root[first] == sweep.root[second])
+        self.depth = np.minimum(sweep.thickness[first], sweep.thickness[second])
 
 
 def _half_thickness(shape) -> float:
