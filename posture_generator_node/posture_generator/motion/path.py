@@ -22,6 +22,8 @@ from .held import HeldContacts
 REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
 MIN_STEP = 1e-4            # of a segment: the closest two waypoints may be made
+GAP_DRIFT_SHARE = 0.5      # of max_contact_drift: the most a held contact drifts midway
+                           # between two waypoints (more: a waypoint is put in between)
 WAYPOINT_REACH = 0.02      # m beyond the margin: pairs whose distance a waypoint computes
 SCREEN_SAMPLES = 8         # fractions of the way that screening looks at (SegmentBuilder.screen)
 WAYPOINT_SLACK = 1e-5      # m: a waypoint's distance may fall short of the margin by this
@@ -85,6 +87,7 @@ class Waypoint:
     lower: np.ndarray | None = None    # per collision pair: a lower bound of its distance
     exact: np.ndarray | None = None    # per collision pair: lower is coal's distance
     checked: bool = False              # check_waypoint passed
+    gap_drift: float = 0.0             # the held contacts' drift midway from the waypoint before
 
 
 class SegmentBuilder:
@@ -109,7 +112,7 @@ class SegmentBuilder:
                                 f"{100 * s:.0f} % of the way (no projection converged: a joint "
                                 "limit or the arms' reach)")
         point = Waypoint(q, frames, rules.phase, s)
-        point.lower, point.exact = self._lower_bounds(rules, frames)
+        point.lower, point.exact = self._lower_bounds(rules, frames, before)
         if rules.repair and len(point.lower) and \
                 float(np.min(point.lower)) < self.margin + REPAIR_CLEARANCE - 1e-4 and \
                 not len(self.sweep.passes_through(point.lower, rules.pairs)):
@@ -134,17 +137,21 @@ class SegmentBuilder:
         q, frames = self.projector.project(point.q, held, rules.movable, rules.stiffness,
                                            rules.pairs, self.margin + REPAIR_CLEARANCE)
         if q is not None:
+            point.lower, point.exact = self._lower_bounds(rules, frames, point, q)
             point.q, point.frames = q, frames
-            point.lower, point.exact = self._lower_bounds(rules, frames)
 
-    def _lower_bounds(self, rules, frames):
+    def _lower_bounds(self, rules, frames, near: Waypoint | None = None, q=None):
         """Per pair of the rules, a lower bound of its distance, and whether it is coal's:
-        coal's for the pairs whose bounding spheres are within WAYPOINT_REACH of the margin
-        (the others' sphere gaps are replaced by coal's distances when a gap's certificate
-        needs them, _check_chord)."""
+        coal's for the pairs whose bounding volumes are within WAYPOINT_REACH of the margin
+        (the others' bounds are replaced by coal's distances when a gap's certificate needs
+        them, _check_chord). From a nearby waypoint's bounds when given (the pairs far
+        enough there need no new look, sweep.inherited_bounds)."""
+        reach = self.margin + WAYPOINT_REACH
         with profile.part("collision at waypoints"):
-            return self.sweep.lower_bounds(frames, rules.pairs, self.margin + WAYPOINT_REACH,
-                                           with_exact=True)
+            if near is not None and near.lower is not None:
+                return self.sweep.inherited_bounds(frames, rules.pairs, reach, near.lower,
+                                                   near.q, frames.q if q is None else q)
+            return self.sweep.lower_bounds(frames, rules.pairs, reach, with_exact=True)
 
     def exact(self, rules: Rules, q, s: float) -> Waypoint:
         """A segment's end as it is (not projected again): the two postures are the motion's
@@ -176,6 +183,14 @@ class SegmentBuilder:
                 stack.append(self.waypoint(rules, prev, nxt))
                 continue
             self.check_waypoint(rules, nxt)
+            if not self._gap_holds(rules, prev, nxt):
+                if not splittable:
+                    raise SegmentFailed(f"{rules.phase}: a held contact drifts "
+                                        f"{nxt.gap_drift * 1e3:.2f} mm between "
+                                        f"{100 * prev.s:.1f} % and {100 * nxt.s:.1f} % of the way")
+                self._check_time()
+                stack.append(self.waypoint(rules, prev, nxt))
+                continue
             try:
                 self.sweep_gap(rules, prev, nxt)
             except GapNotClear as exc:
@@ -258,6 +273,18 @@ class SegmentBuilder:
                                     f"way: {self._pair_name(pair)} {distance * 1e3:.1f} mm apart "
                                     f"(margin {self.margin * 1e3:.1f} mm)")
         point.checked = True
+
+    def _gap_holds(self, rules, prev: Waypoint, nxt: Waypoint) -> bool:
+        """Whether the held contacts keep within GAP_DRIFT_SHARE of their tolerance in the
+        middle of the executed path between two waypoints (joints linear, free bodies along
+        the chord), where the drift of a straight line off the curved manifold is largest;
+        nxt.gap_drift says how far they were."""
+        if not rules.held and rules.lifted is None:
+            return True
+        with profile.part("drift between waypoints"):
+            middle = Frames(self.system, self.sweep.chord(prev.q, nxt.q, 0.5))
+            nxt.gap_drift = rules.constraints(self.system, 0.5 * (prev.s + nxt.s)).drift(middle)
+        return nxt.gap_drift <= GAP_DRIFT_SHARE * self.options.max_contact_drift
 
     def sweep_gap(self, rules, prev: Waypoint, nxt: Waypoint):
         """Prove the gap between two waypoints clear (sweep.py), or raise GapNotClear; a gap

@@ -141,20 +141,46 @@ class SweptCollisions:
         also the mask of the pairs that have coal's)."""
         if not len(pairs):
             return (np.zeros(0), np.zeros(0, bool)) if with_exact else np.zeros(0)
-        centres = frames.centres
+        gaps, exact = self._bounds(frames, self.pair_set(pairs), reach)
+        return (gaps, exact) if with_exact else gaps
+
+    def inherited_bounds(self, frames, pairs, reach: float, known, q_known, q):
+        """lower_bounds (with their exact mask) at configuration q, from the bounds `known`
+        at q_known: a pair cannot be closer than it was there less how far its items can
+        move relative to each other in between (pair_bounds); only the pairs that bound
+        leaves within `reach` are looked at again."""
         kept = self.pair_set(pairs)
-        index, first, second = kept.index, kept.first, kept.second
+        lower = known - self.pair_bounds(q_known, q, pairs)
+        exact = np.zeros(len(lower), bool)
+        rows = np.flatnonzero(lower < reach)
+        if len(rows):
+            fresh, fresh_exact = self._bounds(frames, kept, reach, rows)
+            lower[rows] = np.where(fresh_exact, fresh, np.maximum(fresh, lower[rows]))
+            exact[rows] = fresh_exact
+        return lower, exact
+
+    def _bounds(self, frames, kept, reach, rows=None):
+        """(lower bounds, exact mask) of the pairs of `kept` (or of its rows): the bounding
+        volumes' gaps first, coal for the pairs whose volumes are within `reach`."""
+        first, second, radii = kept.first, kept.second, kept.radii
+        if rows is not None:
+            first, second, radii = first[rows], second[rows], radii[rows]
+        centres = frames.centres
         offset = centres[first] - centres[second]
-        gaps = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - kept.radii
-        box_centres, box_halves = frames.boxes(self.box_centres, self.box_halves)
-        apart = np.maximum(np.abs(box_centres[first] - box_centres[second])
-                           - box_halves[first] - box_halves[second], 0.0)
-        gaps = np.maximum(gaps, np.sqrt(np.einsum("ij,ij->i", apart, apart)))
+        gaps = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - radii
+        near = np.flatnonzero(gaps < reach)      # the boxes only where the spheres are near
+        if len(near):
+            box_centres, box_halves = frames.boxes(self.box_centres, self.box_halves)
+            a, b = first[near], second[near]
+            apart = np.maximum(np.abs(box_centres[a] - box_centres[b])
+                               - box_halves[a] - box_halves[b], 0.0)
+            gaps[near] = np.maximum(gaps[near], np.sqrt(np.einsum("ij,ij->i", apart, apart)))
         exact = gaps < reach
         near = np.flatnonzero(exact)
         if len(near):
-            gaps[near] = self.distances.distances(frames, list(map(tuple, index[near].tolist())))
-        return (gaps, exact) if with_exact else gaps
+            pairs = np.stack([first[near], second[near]], axis=1)
+            gaps[near] = self.distances.distances(frames, list(map(tuple, pairs.tolist())))
+        return gaps, exact
 
     def refine(self, frames, pairs, lower, exact, rows):
         """coal's distances, in place of the sphere gaps, for the pairs of `rows` that lack

@@ -38,12 +38,14 @@ def robot_trajectories(system, waypoints, times) -> list:
     """One trajectory_msgs/JointTrajectory-shaped dict per robot entity whose joints move
     (a robot left out keeps its joints as they are in both postures)."""
     model = system.model
+    order = {int(v): k for k, v in enumerate(system.actuated_dofs)}
     out = []
     for name, entity in system.entities.items():
         if entity.kind not in ("fixed_robot", "floating_robot") or not entity.actuated_joints:
             continue
         idx_q = np.array([model.joints[j].idx_q for _, j in entity.actuated_joints], int)
         idx_v = np.array([model.joints[j].idx_v for _, j in entity.actuated_joints], int)
+        torque_rows = np.array([order[int(v)] for v in idx_v], int)   # in the LP's torques
         positions = np.array([w.q[idx_q] for w in waypoints])
         if np.all(positions == positions[0]):
             continue
@@ -57,17 +59,11 @@ def robot_trajectories(system, waypoints, times) -> list:
             point = {"positions": positions[k].tolist(), "velocities": velocities[k].tolist(),
                      "time_from_start": _duration(times[k])}
             if w.torques is not None:
-                point["effort"] = _entity_torques(system, w, idx_v).tolist()
+                point["effort"] = w.torques[torque_rows].tolist()
             points.append(point)
         out.append({"entity": name, "joint_names": [short for short, _ in entity.actuated_joints],
                     "points": points})
     return out
-
-
-def _entity_torques(system, waypoint, idx_v):
-    """The LP's static torques of one entity's joints (actuated dofs in System order)."""
-    order = {int(v): k for k, v in enumerate(system.actuated_dofs)}
-    return np.array([waypoint.torques[order[int(v)]] for v in idx_v])
 
 
 def motion_json(system, start, goal, transition, waypoints, method, attempts, options, margin,
@@ -91,7 +87,7 @@ def motion_json(system, start, goal, transition, waypoints, method, attempts, op
     checks = {
         "min_distance": _finite(closest.distance),
         "min_distance_pair": pair_names.get(closest.pair),
-        "max_contact_drift": max(w.drift for w in waypoints),
+        "max_contact_drift": max(max(w.drift, w.gap_drift) for w in waypoints),
         "min_stability_margin": min(w.margin for w in waypoints),
         "swept_collision_check": "conservative advancement: every gap between two waypoints "
                                  "proven to keep the margin (less 0.5 mm) from distances at its "
