@@ -25,6 +25,7 @@ from tests.support.verify_posture import validate_json
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
 SCENARIOS = CONFIG / "scenarios"
+DATA = Path(__file__).resolve().parent / "data"
 THESIS_AND_HANDOVER = ["seed_s1_one_platform", "seed_s2_two_platforms", "seed_s3_swapped",
                        "panda_ur5_box_handover"]
 WALL_URDF = """<?xml version="1.0"?>
@@ -337,16 +338,53 @@ def PostureState_q(system, result):
     return PostureState.from_result(system, result).q
 
 
+def test_an_approach_that_folds_the_wrist_onto_itself_uses_the_arms_redundancy():
+    """S2's {C3} -> {C3,C4} (the postures the default solve returned at b024986, in
+    tests/unit/data): the C4 pad lifted 5 cm along its normal by the held contacts' projection
+    alone folds platform2's right wrist, link5 and link7 within the margin; the planner pushes
+    them apart in the null space of the held contacts (the 7-dof arm's self-motion), and the
+    motion is found by the direct path and verified."""
+    import coal
+    from posture_generator.motion import MotionOptions, MotionPlanner, PostureState
+    from posture_generator.motion.held import HeldContacts
+
+    data = json.loads((DATA / "s2_approach_grazing_the_wrist.json").read_text())
+    scenario = scenario_of("seed_s2_two_platforms")
+    system = _system(scenario)
+    planner = MotionPlanner(system)
+    start = PostureState.from_result(system, data["parent"])
+    goal = PostureState.from_result(system, data["child"])
+    margin = data["child"]["collision"]["margin"]
+    lifted = HeldContacts(system, [system.contacts[c] for c in ("C3", "C4")], goal.locations,
+                          {"C4": 0.05})
+    q, frames = planner.projector.project(goal.q, lifted)
+    assert q is not None
+    items = {(g.entity, g.link): n for n, g in enumerate(system.geometries)}
+    a, b = items[("platform2", "right_link5")], items[("platform2", "right_link7")]
+    placements = frames.geometry_placements
+    folded = coal.distance(system.geometries[a].shape, placements[a],
+                           system.geometries[b].shape, placements[b],
+                           coal.DistanceRequest(), coal.DistanceResult())
+    assert folded < margin - 1e-3, "the case no longer grazes: the test would prove nothing"
+
+    motion = planner.plan(start, goal, MotionOptions(sampling=False), margin=margin)
+    assert motion["status"] == "found" and motion["method"] == "direct", motion["attempts"]
+    phases = [w["phase"] for w in motion["waypoints"]]
+    assert phases[-1] == "approach" and phases.count("approach") >= 5
+    assert not verify_motion(motion, data["parent"], data["child"], scenario, [CONFIG])
+
+
 def test_without_sampling_a_transition_the_direct_path_cannot_do_is_refused():
-    """With the direct path alone, a transition it cannot do (S1's hand-over: the straight
-    path brushes the floor) makes the child refused, counted, and the plan ends no_plan."""
+    """With the direct path alone, a transition it cannot do (S3's hand-over: the straight
+    path takes the stick through the floor, deeper than a push off the floor can mend) makes
+    the child refused, counted, and the plan ends no_plan."""
     events = []
-    result, _ = make_plan({"scenario": "seed_s1_one_platform",
+    result, _ = make_plan({"scenario": "seed_s3_swapped",
                            "motion_options": {"sampling": False}}, events=events.append)
     refused = [e for e in events if e["kind"] == "child_solved"
                and e["status"] == "motion_not_found"]
     if result["status"] == "goal_reached":   # the direct path sufficed after all: all verified
-        assert_motions_valid(result, scenario_of("seed_s1_one_platform"))
+        assert_motions_valid(result, scenario_of("seed_s3_swapped"))
         return
     assert result["status"] == "no_plan" and refused
     assert result["statistics"]["motions_not_found"] == len(refused)

@@ -25,6 +25,9 @@ class HeldContacts:
         self.lift = np.array([float((lift or {}).get(c.id, 0.0)) for c in self.contacts])
         self.size = 6 * len(self.contacts)
 
+    def set_lift(self, contact_id, height: float):
+        self.lift[[c.id for c in self.contacts].index(contact_id)] = float(height)
+
     def residual(self, frames):
         """(values, Jacobian with respect to the tangent of q), 6 rows per contact."""
         nv = self.layout.nv

@@ -54,14 +54,17 @@ class Rules:
     carried: bool = False              # interpolate the robots' joints, free bodies carried (carry.py)
     spacing: float | None = None       # waypoint spacing (m) if not the options' (lift segments)
     repair: bool = False               # push pairs closer than the margin plus REPAIR_CLEARANCE away
+    _held: HeldContacts | None = field(default=None, init=False, repr=False, compare=False)
 
     def constraints(self, system, s: float) -> HeldContacts:
-        contacts = list(self.held)
-        lift = {}
+        """The contacts held at fraction s of the segment (one object per segment, its lift
+        set for s: use it before asking for another s)."""
+        if self._held is None:
+            contacts = list(self.held) + ([self.lifted] if self.lifted is not None else [])
+            self._held = HeldContacts(system, contacts, self.locations)
         if self.lifted is not None:
-            contacts.append(self.lifted)
-            lift[self.lifted.id] = (1.0 - s) * self.lift[0] + s * self.lift[1]
-        return HeldContacts(system, contacts, self.locations, lift)
+            self._held.set_lift(self.lifted.id, (1.0 - s) * self.lift[0] + s * self.lift[1])
+        return self._held
 
     def load_at(self, s: float) -> tuple:
         if s <= 0.0 and self.load_at_start is not None:

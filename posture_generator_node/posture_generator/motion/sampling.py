@@ -290,6 +290,7 @@ class _Validity:
         self.floors = (np.maximum(np.minimum(*floors), margin) - WAYPOINT_SLACK
                        if rules.pairs else np.zeros(0))
         self.calls = 0
+        self._last = None   # (q, lower bounds) of the state checked last
 
     def __call__(self, state) -> bool:
         with profile.part("OMPL validity"):
@@ -302,6 +303,11 @@ class _Validity:
         x = [state[k] for k in range(self.coordinates.n)]
         q = self.coordinates.to_q(x)
         frames = Frames(self.builder.system, q)
-        lower = self.builder.sweep.lower_bounds(frames, self.rules.pairs,
-                                                self.builder.margin + CLEARANCE)
+        reach, sweep = self.builder.margin + CLEARANCE, self.builder.sweep
+        if self._last is None:
+            lower = sweep.lower_bounds(frames, self.rules.pairs, reach)
+        else:   # OMPL checks the states along an edge in turn: most pairs stay far between them
+            lower, _ = sweep.inherited_bounds(frames, self.rules.pairs, reach, self._last[1],
+                                              self._last[0], q)
+        self._last = (q, lower)
         return not np.any(lower < self.floors)
