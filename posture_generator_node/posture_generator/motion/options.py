@@ -10,7 +10,7 @@ from ..core.errors import RequestError
 class MotionOptions:
     approach_distance: float = 0.05   # m along the normal: approach of a made, retreat of a broken contact
     velocity_scale: float = 0.25      # fraction of the URDF velocity limits the timing uses
-    spacing: float = 0.05             # m: most a collision item may move between two waypoints (bound)
+    spacing: float = 0.1              # m: most a collision item may move between two waypoints (bound)
     time_limit_s: float = 5.0         # budget of one motion (direct path and sampling together)
     sampling: bool = True             # when the direct path fails, plan on the constraint manifold (OMPL)
     collision_margin: float | None = None   # default: the posture's (scenario's) margin
