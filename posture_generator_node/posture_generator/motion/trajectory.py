@@ -91,7 +91,8 @@ def motion_json(system, start, goal, transition, waypoints, method, attempts, op
         "min_stability_margin": min(w.margin for w in waypoints),
         "swept_collision_check": "conservative advancement: every gap between two waypoints "
                                  "proven to keep the margin (less 0.5 mm) from distances at its "
-                                 "ends and bounds on how far any body point moves",
+                                 "ends and bounds on how far the two bodies' points move "
+                                 "relative to each other",
     }
     free_bodies = [n for n, e in system.entities.items() if e.root_joint_id]
     poses = [entity_poses(system, w.frames) for w in waypoints]
