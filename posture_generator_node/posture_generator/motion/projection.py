@@ -100,12 +100,16 @@ class Projector:
         """(residuals, rows) of the pairs near the target: the ones closer than it move to it
         along their witness normals, the ones just beyond it (PUSH_BAND) keep their distance,
         so that pushing one pair does not bring another in; None when no pair is near."""
-        lower = self.sweep.lower_bounds(frames, pairs, target + PUSH_BAND)
-        rows = np.flatnonzero(lower < target + PUSH_BAND)
+        volumes = self.sweep.lower_bounds(frames, pairs, -np.inf)   # bounding volumes' gaps
+        rows = np.flatnonzero(volumes < target + PUSH_BAND)
         if not len(rows):
             return None
         index = self.sweep.pair_set(pairs).index[rows]
         d, p1, p2, n = self.distances.compute(frames, list(map(tuple, index.tolist())))
+        near = d < target + PUSH_BAND
+        if not near.any():
+            return None
+        index, d, p1, p2, n = index[near], d[near], p1[near], p2[near], n[near]
         mask = self.system.support_mask
         lin, ang = frames.columns[:3], frames.columns[3:]
         along = n @ lin
