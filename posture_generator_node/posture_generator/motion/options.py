@@ -1,5 +1,6 @@
 """The options of a motion (the `motion_options` of a planning request, `options` of a motion
 request); docs/contracts.md lists them with their defaults."""
+import time
 from dataclasses import dataclass, fields
 
 from ..core import errors
@@ -11,7 +12,7 @@ class MotionOptions:
     approach_distance: float = 0.05   # m along the normal: approach of a made, retreat of a broken contact
     velocity_scale: float = 0.25      # fraction of the URDF velocity limits the timing uses
     spacing: float = 0.05             # m: most a collision item may move between two waypoints (bound)
-    time_limit_s: float = 5.0         # budget of one motion (direct path and sampling together)
+    time_limit_s: float = 5.0         # budget of one motion, CPU s of its thread (direct and sampling)
     sampling: bool = True             # when the direct path fails, plan on the constraint manifold (OMPL)
     collision_margin: float | None = None   # default: the posture's (scenario's) margin
     max_contact_drift: float = 1e-3   # m: a held contact's corners off their place, at most
@@ -38,3 +39,10 @@ class MotionOptions:
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def now() -> float:
+    """The clock of a motion's time budget: the planning thread's CPU time, so that a loaded
+    or paused machine slows a motion down without turning it into a refusal (as for postures,
+    whose time limit counts the same clock)."""
+    return time.thread_time()

@@ -17,6 +17,7 @@ import pinocchio as pin
 from .carry import Carried
 from .frames import Frames
 from .held import HeldContacts
+from .options import now
 
 REPAIR_CLEARANCE = 0.002   # m beyond the margin that a repaired waypoint keeps (Rules.repair)
 MAX_SUBDIVISIONS = 12      # halvings of one gap in the swept collision check
@@ -221,8 +222,7 @@ class SegmentBuilder:
 
     # --- helpers --------------------------------------------------------------------------------
     def _check_time(self):
-        import time
-        if time.perf_counter() > self.deadline:
+        if now() > self.deadline:
             raise SegmentFailed("the motion's time budget ran out")
 
     def _pair_name(self, pair) -> str:

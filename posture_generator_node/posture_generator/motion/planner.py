@@ -19,7 +19,7 @@ import numpy as np
 
 from ..core import errors
 from ..core.errors import RequestError
-from .options import MotionOptions
+from .options import MotionOptions, now
 from .path import WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
 from .projection import Projector
 from .stability import StabilityCheck
@@ -60,7 +60,7 @@ class MotionPlanner:
         """The motion JSON from `start` to `goal` (PostureStates); status found or not_found."""
         options = options or MotionOptions()
         started = time.perf_counter()
-        deadline = started + options.time_limit_s
+        deadline = now() + options.time_limit_s   # CPU time of this thread (options.now)
         margin = float(options.collision_margin if options.collision_margin is not None else
                        (self.system.margin if margin is None else margin))
         transition = self._transition(start, goal)
@@ -73,7 +73,7 @@ class MotionPlanner:
             methods.append(("sampling", lambda: self._sampling(builder, start, goal, transition,
                                                               options, deadline)))
         for name, run in methods:
-            if time.perf_counter() >= deadline:
+            if now() >= deadline:
                 attempts.append({"method": name, "message": "the motion's time budget ran out"})
                 break
             try:

@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from .carry import Carried
 from .frames import Frames
+from .options import now
 from .path import WAYPOINT_SLACK, Rules, SegmentFailed
 
 POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
@@ -120,7 +121,7 @@ class ManifoldSampler:
         ends = planner.segment_ends(builder, start, goal, t, options)
         failures = []
         for attempt in range(ATTEMPTS):
-            remaining = deadline - time.perf_counter()
+            remaining = deadline - now()
             if remaining <= 0.05:
                 break
             try:
@@ -178,8 +179,8 @@ class ManifoldSampler:
                 state.copy(values)
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
-        t0 = time.perf_counter()
-        solved = setup.solve(budget * SEARCH_SHARE)
+        t0, search_end = time.perf_counter(), now() + budget * SEARCH_SHARE
+        solved = setup.solve(ob.PlannerTerminationCondition(lambda: now() > search_end))
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
@@ -188,9 +189,9 @@ class ManifoldSampler:
         # Shorten the path: OMPL's shortcutting in bounded rounds (its time-limited simplify
         # overran its limit by seconds here: each round checks many edges), while it helps
         simplifier = setup.getPathSimplifier()
-        stop = min(deadline - 0.3, time.perf_counter() + SHORTCUT_SHARE * budget)
+        stop = min(deadline - 0.3, now() + SHORTCUT_SHARE * budget)
         for _ in range(SHORTCUT_ROUNDS):
-            if time.perf_counter() > stop or path.getStateCount() <= 2:
+            if now() > stop or path.getStateCount() <= 2:
                 break
             shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
             shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
@@ -279,7 +280,7 @@ class _Validity:
 
     def __call__(self, state) -> bool:
         self.calls += 1
-        if time.perf_counter() > self.builder.deadline:
+        if now() > self.builder.deadline:
             return False
         x = [state[k] for k in range(self.coordinates.n)]
         q = self.coordinates.to_q(x)
