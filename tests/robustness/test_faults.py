@@ -32,6 +32,9 @@ S2_PLAN = [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"], ["C
 PLANNER_PARAMS = {"posture_call_timeout_s": CALL_TIMEOUT, "max_solve_time_s": SOLVE_LIMIT,
                   "posture_discovery_timeout_s": 2.0, "posture_quarantine_s": 120.0}
 MARGIN = 30.0  # what the rest of a plan may take on a loaded 2-core machine, beyond the timeouts
+# The faults are the posture service's: plans without motions, so that a call's time is the
+# posture's alone (bounded by SOLVE_LIMIT, below CALL_TIMEOUT); motions add their own budget.
+NO_MOTIONS = {"motions": False}
 
 
 def _subscribe(ros_client, planner):
@@ -71,7 +74,7 @@ def test_generator_fault_with_a_second_generator(ros_client, nodes, solutions, f
     events = _subscribe(ros_client, planner_name)
     rid = f"fault-{fault.lower()}-two"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid, **NO_MOTIONS})
     events.wait_for(_expanding(rid), timeout=120)
     victim.signal_group(getattr(signal, fault))
     injected = time.monotonic()
@@ -107,7 +110,7 @@ def test_generator_fault_alone_ends_with_solver_error(ros_client, nodes, fault):
     events = _subscribe(ros_client, planner_name)
     rid = f"fault-{fault.lower()}-alone"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid, **NO_MOTIONS})
     events.wait_for(_expanding(rid), timeout=120)
     victim.signal_group(getattr(signal, fault))
     injected = time.monotonic()
@@ -146,7 +149,8 @@ def test_planner_restarted_after_a_crash_serves_again(ros_client, nodes, ros_log
     service = f"/{planner_name}/plan_contacts"
     events = _subscribe(ros_client, planner_name)
     rid = "restart"
-    PlanCall(ros_client, service, {"scenario": S2, "strategy": "optimal", "request_id": rid},
+    PlanCall(ros_client, service,
+             {"scenario": S2, "strategy": "optimal", "request_id": rid, **NO_MOTIONS},
              timeout=60)
     events.wait_for(lambda ms: any(m.get("request_id") == rid and m.get("kind") == "child_solved"
                                    for m in ms), timeout=120)
