@@ -98,10 +98,12 @@ def assert_verified(result, system=None):
 
 
 def test_s2_with_a_20_kg_stick_plans_the_seven_postures(ros_client, events):
-    """The arms carry 20 kg (the worst torque near its limit): the plan still exists."""
+    """The arms carry 20 kg (the worst torque near its limit): the plan of postures still
+    exists. (Postures only: its transit {C1,C2} -> {C2} has no quasi-static motion, since the
+    retreat of C1's pad leaves C2 alone holding 20 kg where the hand-over put it.)"""
     system = heavy_stick_system("seed_s2_two_platforms", 20.0)
     result, _ = plan(ros_client, events, {"system": system, "strategy": "greedy",
-                                          "request_id": "verdicts-s2-20kg",
+                                          "request_id": "verdicts-s2-20kg", "motions": False,
                                           "budgets": {"time_limit_s": 600.0}})
     assert result["status"] == "goal_reached", result["message"]
     assert sequence(result) == S2_PLAN
