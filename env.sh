@@ -3,10 +3,13 @@
 # Environment of the suite: `source env.sh` (bash; from any directory; safe to source twice).
 #
 # Gives: the venv of scripts/setup.sh active; ROS 2 Jazzy from its PyPI wheels on the paths; the
-# colcon workspace ros2_ws/install (merge install) on AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH,
-# LD_LIBRARY_PATH and PYTHONPATH; so that
+# colcon workspace ros2_ws/install (merge install) sourced as colcon's own
+# install/local_setup.bash does it (AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH, LD_LIBRARY_PATH,
+# PYTHONPATH with the ament_python packages' egg-info, COLCON_PREFIX_PATH); so that
 #   python -c "from contact_planning_interfaces.srv import SolvePosture"
 #   python -m posture_generator.posture_generator_node
+#   ros2_ws/install/lib/posture_generator/posture_generator_node   (what `ros2 run` starts)
+#   ros2 run <pkg> <executable>, ros2 launch contact_planner planning.launch.py  (with ros2cli)
 # work. Run `bash scripts/setup.sh` first (it creates .venv and builds ros2_ws).
 
 if [ -z "${BASH_VERSION:-}" ]; then
@@ -61,6 +64,22 @@ done
 _cp_site="${_cp_venv}/lib/${_cp_pydir}/site-packages"
 _cp_install="${CONTACT_PLANNING_ROOT}/ros2_ws/install"
 
+# colcon's own environment of the workspace, as `source install/local_setup.bash` gives it. The
+# console scripts under install/lib/<pkg>/ (what `ros2 run` and `ros2 launch` start) look their
+# package up with importlib.metadata; its egg-info lives in ros2_ws/build/<pkg>/, which only the
+# packages' `pythonpath_develop` hooks put on PYTHONPATH. Missing before the first build
+# (scripts/setup.sh sources this file to build). colcon's scripts do not run under `set -u`, which
+# scripts sourcing this file may have on: it is switched off around them and restored.
+if [ -f "${_cp_install}/local_setup.bash" ]; then
+  _cp_flags="$-"
+  set +u
+  COLCON_CURRENT_PREFIX="${_cp_install}"
+  # shellcheck disable=SC1091
+  source "${_cp_install}/local_setup.bash"
+  unset COLCON_CURRENT_PREFIX
+  case "${_cp_flags}" in *u*) set -u ;; esac
+fi
+
 # Prefixes: the workspace first, then the ROS wheels installed in the venv.
 _cp_path_prepend AMENT_PREFIX_PATH "${_cp_install}" "${_cp_venv}"
 _cp_path_prepend CMAKE_PREFIX_PATH "${_cp_install}" "${_cp_venv}"
@@ -91,4 +110,4 @@ export ROS_DISTRO="${ROS_DISTRO:-jazzy}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 
 unset -f _cp_path_prepend
-unset _cp_venv _cp_pydir _cp_site _cp_install _cp_libs _cp_d
+unset _cp_venv _cp_pydir _cp_site _cp_install _cp_libs _cp_d _cp_flags

@@ -46,7 +46,9 @@ RUN source /opt/ros/jazzy/setup.bash \
       --merge-install --cmake-args -DBUILD_TESTING=OFF \
  && rm -rf /tmp/cli_build /tmp/cli_log
 
-# Commands run in the suite's environment (env.sh), not in /opt/ros/jazzy's: the two must not be
-# mixed in one process. For the ros2 command line use --entrypoint /ros_entrypoint.sh (README).
-ENTRYPOINT ["/bin/bash", "-c", "source /opt/contact_planning/env.sh && exec \"$@\"", "--"]
+# Commands run in the suite's environment (docker/entrypoint.sh: `source env.sh`, which includes
+# the workspace's install/local_setup.bash that the console scripts need), not in /opt/ros/jazzy's:
+# the two must not be mixed in one process. For the ros2 command line use
+# --entrypoint /ros_entrypoint.sh (README).
+ENTRYPOINT ["/opt/contact_planning/docker/entrypoint.sh"]
 CMD ["bash", "scripts/demo.sh"]

@@ -24,12 +24,14 @@ tests/integration/test_ros_usage.py checks it against the parameters the nodes d
                   repository this file belongs to); launch-only
 Every other parameter comes from the params files: edit them, or pass config_dir:=<your copy>.
 
-Without `ros2 launch` (no launch_ros, e.g. the PyPI wheels), the same nodes with the same
-parameter files (what scripts/demo.sh and the tests run), one generator:
+Run it in the shell of `source env.sh` (which sources ros2_ws/install/local_setup.bash: the
+console scripts need it). Without `ros2 launch` (no launch_ros, e.g. the PyPI wheels), the same
+processes (what scripts/run_nodes.sh starts; tests/support/launch_file.py reads this file's
+process list as launch does), one generator:
     source env.sh
-    python -m posture_generator.posture_generator_node --ros-args \
+    ros2_ws/install/lib/posture_generator/posture_generator_node --ros-args \
         --params-file config/params/posture_generator.yaml &
-    python -m contact_planner.contact_planner_node --ros-args \
+    ros2_ws/install/lib/contact_planner/contact_planner_node --ros-args \
         --params-file config/params/contact_planner.yaml
 """
 import os
