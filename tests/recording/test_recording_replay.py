@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from contact_planner.recording import iter_messages, topics
+from tests.support.ros_harness import private_domain_id
 
 HERE = Path(__file__).resolve().parent
 SPACING_S = 0.03
@@ -24,7 +25,7 @@ SPACING_S = 0.03
 
 def _domain_id() -> int:
     forced = os.environ.get("CONTACT_PLANNING_RECORDING_DOMAIN_ID")
-    return int(forced) if forced else 1 + (os.getpid() + 37) % 100
+    return int(forced) if forced else private_domain_id("recording")  # checked empty
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,13 @@
 """Run the suite's nodes in their own processes and talk to them with rclpy, as a user's node would.
 
-Isolation: every test session uses its own DDS domain (``test_domain_id()``: 1 + pid % 100, or
-$CONTACT_PLANNING_TEST_DOMAIN_ID if set; a ROS_DOMAIN_ID inherited from the shell is not reused,
-since it is often the one everybody on the machine shares) and discovery stays on this machine
-(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). IDs stay within 1..101, the range whose DDS ports do
-not collide with Linux's ephemeral ports.
+Isolation: every test session uses its own DDS domain (``test_domain_id()``), chosen at random
+among the IDs whose DDS ports are safe, locked against other sessions of this suite and checked
+empty by a short discovery before use (tests/support/ros_domain.py says how and which IDs);
+$CONTACT_PLANNING_TEST_DOMAIN_ID, if set, is used instead, after the same lock and check (a
+session refuses to start on a domain in use). A ROS_DOMAIN_ID inherited from the shell is not
+reused, since it is often the one everybody on the machine shares. Discovery stays on this
+machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). ``private_domain_id(purpose)`` gives a test
+a second checked domain of its own (e.g. for nodes that must not meet the session's).
 
 Processes: ``python -m <module> --ros-args --params-file ...`` in a new session (its own process
 group), stdout and stderr to a log file (its path is in every failure message). ``stop()`` sends
@@ -40,14 +43,35 @@ SOLVE_POSTURE_TYPE = "contact_planning_interfaces/srv/SolvePosture"
 # --------------------------------------------------------------------------------------------
 # Environment
 # --------------------------------------------------------------------------------------------
+_domains: dict = {}  # purpose -> the domain this session claimed for it
+
+
 def test_domain_id() -> int:
-    forced = os.environ.get("CONTACT_PLANNING_TEST_DOMAIN_ID")
-    if forced:
-        return int(forced)
-    return 1 + os.getpid() % 100
+    """The session's domain: claimed (locked and checked empty) on first use."""
+    if "session" not in _domains:
+        from tests.support import ros_domain
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        forced = os.environ.get("CONTACT_PLANNING_TEST_DOMAIN_ID", "").strip()
+        try:
+            _domains["session"] = (ros_domain.claim(int(forced)) if forced
+                                   else ros_domain.choose())
+        except ros_domain.DomainUnavailable as why:
+            pytest.exit(f"no private ROS domain for the tests: {why}", returncode=3)
+        # what any process a test starts inherits, node_env() or not
+        os.environ["ROS_DOMAIN_ID"] = str(_domains["session"])
+    return _domains["session"]
 
 
 test_domain_id.__test__ = False  # not a test, despite its name
+
+
+def private_domain_id(purpose: str) -> int:
+    """Another checked domain of this session's, one per `purpose` (not the session's)."""
+    if purpose not in _domains:
+        from tests.support import ros_domain
+        test_domain_id()
+        _domains[purpose] = ros_domain.choose(exclude=_domains.values())
+    return _domains[purpose]
 
 
 def node_env(log_dir=None, extra=None) -> dict:
@@ -62,6 +86,52 @@ def node_env(log_dir=None, extra=None) -> dict:
         env["ROS_LOG_DIR"] = str(log_dir)
     env.update(extra or {})
     return env
+
+
+def env_sh_environment(extra=None, log_dir=None) -> dict:
+    """The environment of the README's shell: a bash with nothing but HOME, PATH and LANG,
+    after `source env.sh`; then this session's isolation (its domain, LOCALHOST discovery) and
+    `extra`. Nothing of the test process's own paths leaks in, so a program that works here
+    works in a user's shell after `source env.sh`."""
+    base = {"HOME": os.environ.get("HOME", "/root"), "PATH": "/usr/local/bin:/usr/bin:/bin",
+            "LANG": os.environ.get("LANG", "C.UTF-8")}
+    out = subprocess.run(["bash", "-c", 'source "$1" && env -0', "env.sh", str(REPO / "env.sh")],
+                         env=base, cwd="/", capture_output=True, timeout=120)
+    assert out.returncode == 0, f"source env.sh failed: {out.stderr.decode(errors='replace')}"
+    env = dict(item.split("=", 1) for item in out.stdout.decode().split("\0") if "=" in item)
+    for key in ("_", "SHLVL", "PWD", "OLDPWD"):
+        env.pop(key, None)
+    env.update({"ROS_DOMAIN_ID": str(test_domain_id()),
+                "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"})
+    if log_dir is not None:
+        env["ROS_LOG_DIR"] = str(log_dir)
+    env.update(extra or {})
+    return env
+
+
+def installed_executable_dir(package: str, env: dict) -> Path:
+    """<prefix>/lib/<package> for the first prefix of env's AMENT_PREFIX_PATH whose ament index
+    lists the package: where `ros2 run` looks (ros2pkg's get_executable_paths)."""
+    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        marker = Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / package
+        if prefix and marker.is_file():
+            return Path(prefix) / "lib" / package
+    raise AssertionError(f"package {package} is not in the ament index of AMENT_PREFIX_PATH "
+                         f"{env.get('AMENT_PREFIX_PATH')!r}")
+
+
+def installed_executables(package: str, env: dict) -> list:
+    """The names `ros2 pkg executables <package>` lists: executable files of lib/<package>."""
+    directory = installed_executable_dir(package, env)
+    return sorted(p.name for p in directory.iterdir() if p.is_file() and os.access(p, os.X_OK))
+
+
+def installed_executable(package: str, executable: str, env: dict) -> Path:
+    """The program `ros2 run <package> <executable>` starts (ros2run's get_executable_path)."""
+    path = installed_executable_dir(package, env) / executable
+    assert path.is_file() and os.access(path, os.X_OK), f"{package} has no executable {executable}"
+    return path
 
 
 def params_file_for(base: Path, section: str, node_name: str, out_dir: Path,
@@ -80,21 +150,27 @@ def params_file_for(base: Path, section: str, node_name: str, out_dir: Path,
 # Node processes
 # --------------------------------------------------------------------------------------------
 class NodeProcess:
-    """One node in its own process (and process group)."""
+    """One node in its own process (and process group): `python -m <module> --ros-args
+    <ros_args>`, or `command` as given (e.g. an installed console script, as `ros2 run` and
+    `ros2 launch` start it)."""
 
-    def __init__(self, module: str, name: str, ros_args=(), log_dir=None, env=None):
+    def __init__(self, module: str | None, name: str, ros_args=(), log_dir=None, env=None,
+                 command=None):
         self.module = module
         self.name = name
         self.ros_args = list(ros_args)
         self.log_dir = Path(log_dir) if log_dir else Path.cwd()
         self.log_path = self.log_dir / f"{name}.log"
         self.env = env if env is not None else node_env(self.log_dir)
+        self._command = [str(word) for word in command] if command else None
         self.proc: subprocess.Popen | None = None
         self.stop_signal: str | None = None  # the signal that ended it (SIGINT, SIGTERM, SIGKILL)
         self._log = None
 
     @property
     def command(self) -> list:
+        if self._command:
+            return list(self._command)
         return [sys.executable, "-m", self.module, "--ros-args", *self.ros_args]
 
     def start(self) -> "NodeProcess":
@@ -242,15 +318,14 @@ class RosClient:
 
     _count = 0
 
-    def __init__(self, name=None):
+    def __init__(self, name=None, domain_id=None):
         import rclpy
         RosClient._count += 1
         name = name or f"test_client_{os.getpid()}_{RosClient._count}"
         from rclpy.context import Context
         from rclpy.executors import MultiThreadedExecutor
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read when the context starts
-        os.environ["ROS_DOMAIN_ID"] = str(test_domain_id())
-        self.domain_id = test_domain_id()
+        self.domain_id = test_domain_id() if domain_id is None else domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.node = rclpy.create_node(name, context=self.context)
