@@ -11,12 +11,17 @@ Both nodes run in their own processes (tests/support/ros_harness.py), started as
   its DeclareLaunchArgument names equal the keys of its ARGUMENTS table, every
   LaunchConfiguration it reads is declared, every argument mapped to a parameter names a
   parameter the nodes declare, and the others are documented as launch-only; then the file is run
-  against minimal stand-ins of launch / launch_ros, so that the nodes it would start (package,
-  executable, name, parameters) are checked against setup.py's entry points and the params files;
+  against minimal stand-ins of launch / launch_ros (tests/support/launch_file.py), so that the
+  nodes it would start (package, executable, name, parameters) are checked against setup.py's
+  entry points and the params files (test_entry_points.py starts them, read by launch itself
+  when it is importable);
 * every `ros2 service call <service> <type> "<yaml>"` of README.md is turned into the service's
   request message (rosidl classes, field by field), sent with rclpy, and must succeed; every
-  `ros2 topic echo` names a topic the nodes publish, with the QoS its options ask for, and every
-  `ros2 param describe` a parameter with a description.
+  `ros2 topic echo` line is done as the line does it: a new participant subscribes with the QoS
+  Jazzy's ros2topic chooses for those options (``echo_qos``; compared with ros2topic's own
+  choice when ros2topic is importable) and must receive what the line is for, by request_id: on
+  a transient-local topic, subscribed after the plan, that plan; on a volatile one, the plan's
+  events; every `ros2 param describe` names a parameter with a description.
 
 Parameters rclpy declares by itself on every node (use_sim_time, start_type_description_service)
 are not ours and are left out.
@@ -25,20 +30,20 @@ from __future__ import annotations
 
 import ast
 import importlib
-import importlib.util
 import json
 import re
 import shlex
-import sys
 import time
-import types
+import uuid
 
 import pytest
 import yaml
 
 from contact_planning_interfaces.srv import PlanContacts, SolvePosture
-from tests.support.ros_harness import (REPO, contact_planner_process, posture_generator_process,
-                                       ros_client, ros_log_dir, started)  # noqa: F401
+from tests.support import launch_file
+from tests.support.ros_harness import (REPO, RosClient, contact_planner_process,
+                                       posture_generator_process, ros_client, ros_log_dir,
+                                       started)  # noqa: F401
 
 NODES = ("posture_generator", "contact_planner")
 PARAMS_DIR = REPO / "config" / "params"
@@ -213,55 +218,8 @@ def test_launch_arguments_match_the_declared_parameters(ros_client, nodes):
         assert table.get("recording_dir") == (("contact_planner",), "recording_dir")
 
 
-class _Stand:
-    """A stand-in for a launch action: remembers its arguments."""
-
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-class _LaunchConfiguration:
-    def __init__(self, name):
-        self.name = name
-
-    def perform(self, context):
-        return context[self.name]
-
-
-def load_launch_module():
-    fakes = {"launch": types.ModuleType("launch"),
-             "launch.actions": types.ModuleType("launch.actions"),
-             "launch.substitutions": types.ModuleType("launch.substitutions"),
-             "launch_ros": types.ModuleType("launch_ros"),
-             "launch_ros.actions": types.ModuleType("launch_ros.actions")}
-    fakes["launch"].LaunchDescription = lambda actions: list(actions)
-    fakes["launch.actions"].DeclareLaunchArgument = _Stand
-    fakes["launch.actions"].OpaqueFunction = _Stand
-    fakes["launch.substitutions"].LaunchConfiguration = _LaunchConfiguration
-    fakes["launch_ros.actions"].Node = _Stand
-    saved = {name: sys.modules.get(name) for name in fakes}
-    sys.modules.update(fakes)
-    try:
-        spec = importlib.util.spec_from_file_location("planning_launch", LAUNCH_FILE)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        for name, old in saved.items():
-            if old is None:
-                sys.modules.pop(name, None)
-            else:
-                sys.modules[name] = old
-    return module
-
-
 def launched_nodes(**given):
-    module = load_launch_module()
-    description = module.generate_launch_description()
-    context = {a.args[0]: a.kwargs["default_value"] for a in description
-               if isinstance(a, _Stand) and "default_value" in a.kwargs}
-    context.update(given)
-    (opaque,) = [a for a in description if "function" in a.kwargs]
-    return opaque.kwargs["function"](context)
+    return launch_file.stand_in_nodes(**given)
 
 
 def console_scripts(package_dir: str) -> set:
@@ -367,27 +325,163 @@ def test_readme_service_call_succeeds(ros_client, nodes, service, type_name, tex
         assert json.loads(response.result_json)["status"] == "solved", response.message
 
 
-def test_readme_topic_echo_lines_name_published_topics(ros_client, nodes):
+# `ros2 topic echo [options] <topic>`: the options of Jazzy's ros2topic that take a value
+ECHO_QOS_OPTIONS = ("--qos-profile", "--qos-depth", "--qos-history", "--qos-reliability",
+                    "--qos-durability", "--qos-liveliness",
+                    "--qos-liveliness-lease-duration-seconds")
+ECHO_FLAGS = ("--csv", "--full-length", "--no-arr", "--no-str", "--flow-style",
+              "--no-lost-messages", "--raw", "--once", "--include-message-info", "-i", "-f", "-l")
+
+
+def echo_line(command: str) -> tuple:
+    """(topic, {option: value}) of a `ros2 topic echo` line (unknown options fail)."""
+    words = shlex.split(command)[3:]
+    options, positional, index = {}, [], 0
+    while index < len(words):
+        word = words[index]
+        if word in ECHO_QOS_OPTIONS:
+            options[word] = words[index + 1]
+            index += 2
+            continue
+        assert not word.startswith("-") or word in ECHO_FLAGS, f"{command}: option {word}?"
+        if not word.startswith("-"):
+            positional.append(word)
+        index += 1
+    assert positional and positional[0].startswith("/"), command
+    return positional[0], options
+
+
+def echo_qos(options: dict, publishers) -> "QoSProfile":
+    """The QoS `ros2 topic echo` subscribes with (ros2topic/verb/echo.py choose_qos, jazzy):
+    with any --qos-* option other than --qos-profile, the --qos-profile preset (default
+    sensor_data: best effort, volatile, depth 5) with those options applied; without, the preset
+    made reliable if every publisher is, and transient-local if every publisher is."""
+    from rclpy.duration import Duration
+    from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSLivelinessPolicy,
+                           QoSPresetProfiles, QoSProfile, QoSReliabilityPolicy)
+    preset = QoSPresetProfiles.get_from_short_key(options.get("--qos-profile", "sensor_data"))
+    profile = QoSProfile(**{name: getattr(preset, name) for name in (  # a copy, not the preset
+        "history", "depth", "reliability", "durability", "lifespan", "deadline", "liveliness",
+        "liveliness_lease_duration", "avoid_ros_namespace_conventions")})
+    if set(options) - {"--qos-profile"}:
+        if "--qos-history" in options:
+            profile.history = QoSHistoryPolicy.get_from_short_key(options["--qos-history"])
+        if "--qos-durability" in options:
+            profile.durability = QoSDurabilityPolicy.get_from_short_key(options["--qos-durability"])
+        if "--qos-reliability" in options:
+            profile.reliability = QoSReliabilityPolicy.get_from_short_key(
+                options["--qos-reliability"])
+        if "--qos-liveliness" in options:
+            profile.liveliness = QoSLivelinessPolicy.get_from_short_key(options["--qos-liveliness"])
+        lease = float(options.get("--qos-liveliness-lease-duration-seconds", 0) or 0)
+        if lease > 0:
+            profile.liveliness_lease_duration = Duration(seconds=lease)
+        depth = int(options.get("--qos-depth", 0) or 0)
+        if depth > 0:
+            profile.depth = depth
+        elif profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
+            profile.depth = 1
+        return profile
+    if publishers:
+        reliable = all(p.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE
+                       for p in publishers)
+        transient = all(p.qos_profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+                        for p in publishers)
+        profile.reliability = (QoSReliabilityPolicy.RELIABLE if reliable
+                               else QoSReliabilityPolicy.BEST_EFFORT)
+        profile.durability = (QoSDurabilityPolicy.TRANSIENT_LOCAL if transient
+                              else QoSDurabilityPolicy.VOLATILE)
+    return profile
+
+
+def ros2topic_echo_qos(command: str, node):
+    """The QoS ros2topic itself chooses, when it is importable (by hand; not in CI)."""
+    import argparse
+    from ros2topic.verb.echo import EchoVerb
+    parser = argparse.ArgumentParser()
+    verb = EchoVerb()
+    verb.add_arguments(parser, "ros2 topic echo")
+    return verb.choose_qos(node, parser.parse_args(shlex.split(command)[3:]))
+
+
+def topic_publishers(client, topic: str, timeout=30.0) -> list:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:  # discovery of the publishers
+        infos = client.node.get_publishers_info_by_topic(topic)
+        if infos:
+            return infos
+        time.sleep(0.1)
+    raise AssertionError(f"{topic}: no publisher within {timeout} s")
+
+
+def plan_quickly(client, request_id: str) -> dict:
+    response = client.call(PlanContacts, "/contact_planner/plan_contacts", PlanContacts.Request(
+        request_json=json.dumps({"scenario": "seed_s1_one_platform", "request_id": request_id,
+                                 "budgets": {"max_postures": 2}})), timeout=CALL_TIMEOUT)
+    assert response.success, f"{response.error_code}: {response.message}"
+    return json.loads(response.plan_json)
+
+
+def test_readme_echoes_the_plan_topic_transient_local():
+    lines = [echo_line(c) for c in readme_commands("ros2 topic echo ")]
+    assert ("/contact_planner/plan" in [topic for topic, _ in lines]
+            and any(o.get("--qos-durability") == "transient_local" for _, o in lines))
+
+
+@pytest.mark.parametrize("command", readme_commands("ros2 topic echo "))
+def test_readme_topic_echo_line_receives(ros_client, nodes, command):
+    """Done as the line does it: a subscription with the QoS ros2topic would choose for it;
+    on a transient-local one it is made after the plan (a late subscriber) and must still get
+    that plan; on a volatile one it is made before and must get the plan's events."""
     from rclpy.qos import DurabilityPolicy
-    echoes = readme_commands("ros2 topic echo ")
-    assert echoes
-    for command in echoes:
-        words = shlex.split(command)
-        topic = [w for w in words[3:] if w.startswith("/")][0]
-        types_of_topic = None
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:  # discovery of the publishers
-            types_of_topic = dict(ros_client.node.get_topic_names_and_types()).get(topic)
-            if types_of_topic:
-                break
-            time.sleep(0.1)
-        assert types_of_topic == ["std_msgs/msg/String"], f"{topic}: {types_of_topic}"
-        if "--qos-durability" in words:
-            wanted = words[words.index("--qos-durability") + 1]
-            infos = ros_client.node.get_publishers_info_by_topic(topic)
-            assert infos and all(
-                (i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-                == (wanted == "transient_local") for i in infos), topic
+    from std_msgs.msg import String
+    topic, options = echo_line(command)
+    publishers = topic_publishers(ros_client, topic)
+    assert {p.topic_type for p in publishers} == {"std_msgs/msg/String"}, topic
+    profile = echo_qos(options, publishers)
+    try:
+        assert ros2topic_echo_qos(command, ros_client.node) == profile, command
+    except ImportError:
+        pass  # ros2cli is not on PyPI: the test's reading of it stands alone
+    rid = f"echo-{uuid.uuid4().hex[:8]}"
+    received = []
+    echo = None  # `ros2 topic echo` is a new process: a participant of its own, new to the graph
+
+    def subscribe():
+        nonlocal echo
+        echo = RosClient(name=f"echo_{rid.replace('-', '_')}")
+        return echo.node.create_subscription(String, topic, lambda m: received.append(m.data),
+                                             profile)
+
+    if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        plan = plan_quickly(ros_client, rid)
+        subscription = subscribe()   # late: the plan was published before it existed
+        kinds = None                 # the plan itself
+    else:
+        subscription = subscribe()
+        deadline = time.monotonic() + 30
+        while subscription.get_publisher_count() < len(publishers):
+            assert time.monotonic() < deadline, f"{topic}: not matched"
+            time.sleep(0.05)
+        plan = plan_quickly(ros_client, rid)
+        kinds = ("finished",)        # the plan's events, up to the last one
+
+    def wanted():
+        return any(m.get("request_id") == rid and (kinds is None or m.get("kind") in kinds)
+                   for m in map(json.loads, list(received)))
+
+    try:
+        deadline = time.monotonic() + 30
+        while not wanted():
+            assert time.monotonic() < deadline, (
+                f"{command}: nothing of request {rid} received with {profile} "
+                f"({len(received)} messages of other requests)")
+            time.sleep(0.05)
+    finally:
+        echo.close()
+    if topic == "/contact_planner/plan":
+        (same,) = [json.loads(t) for t in received if json.loads(t).get("request_id") == rid]
+        assert same == plan
 
 
 def test_readme_param_describe_lines_name_declared_parameters(ros_client, nodes):
