@@ -11,6 +11,7 @@ import json
 import signal
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -87,49 +88,79 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
                   for topic, kind in topics.TYPES.items()}
     # Matching is not symmetric in time: the subscriber may see the publisher before the
     # publisher sees the subscriber, and a message sent in between is lost. A first small plan
-    # that reaches every topic proves both sides matched; its messages are then dropped.
-    plan(ros_client, {"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 1},
-                      "request_id": "record-warm-up"})
+    # that reaches every topic proves both sides matched. Its messages may still be arriving
+    # when the second plan starts: what was received is told apart by request_id (JSON topics)
+    # and, on the others, by the warm-up's own bag (a topic's messages arrive in order).
+    # (ids of this attempt's own: a rerun's transient-local subscriber gets earlier plans too)
+    rid, warm_rid = (f"record-{what}-{uuid.uuid4().hex[:6]}" for what in ("s1", "warm-up"))
+    warm_up = plan(ros_client, {"scenario": "seed_s1_one_platform",
+                                "budgets": {"max_postures": 1}, "request_id": warm_rid})
     deadline = time.monotonic() + 60
     while not all(c.snapshot() for c in collectors.values()):
         assert time.monotonic() < deadline, "planner topics never reached the subscriber"
         time.sleep(0.05)
-    for collector in collectors.values():
-        with collector._lock:
-            collector.messages.clear()
     result = plan(ros_client, {"scenario": "seed_s1_one_platform", "strategy": "greedy",
-                               "request_id": "record-s1"})
+                               "request_id": rid})
     assert result["status"] == "goal_reached"
     path = Path(result["recording"]["path"])
-    assert path.is_file() and path.name.startswith("record-s1_") and path.suffix == ".mcap"
-    # wait until the subscriber has everything the bag has (the plan comes last)
-    bag = list(iter_messages(path, decode=False))
-    deadline = time.monotonic() + 30
-    while sum(len(c.snapshot()) for c in collectors.values()) < len(bag):
-        assert time.monotonic() < deadline, "the subscriber missed messages"
-        time.sleep(0.05)
+    assert path.is_file() and path.name.startswith(f"{rid}_") and path.suffix == ".mcap"
 
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    recorded = {topic: [] for topic in RECORDED_TOPICS}
-    with AnyReader([path], default_typestore=typestore) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == dict(topics.TYPES)
-        for connection, _time, data in reader.messages():
-            recorded[connection.topic].append(bytes(data))
+    recorded, warm_up_recorded = bag_messages(path), bag_messages(warm_up["recording"]["path"])
+    # wait until each topic's last recorded message has arrived (then all before it have)
+    deadline = time.monotonic() + 30
     for topic in RECORDED_TOPICS:
-        live = collectors[topic].snapshot()
-        assert len(recorded[topic]) == len(live), f"{topic}: bag and live subscriber differ"
-        msg_type = message_class(topics.TYPES[topic])
-        for index, (in_bag, received) in enumerate(zip(recorded[topic], live)):
+        last = recorded[topic][-1]
+        while not any(wire_bytes(m, topics.TYPES[topic]) == last
+                      for m in collectors[topic].snapshot()[-1:]):
+            assert time.monotonic() < deadline, f"{topic}: the subscriber missed messages"
+            time.sleep(0.05)
+
+    for topic in RECORDED_TOPICS:
+        type_name = topics.TYPES[topic]
+        live = [wire_bytes(m, type_name) for m in collectors[topic].snapshot()]
+        if type_name == topics.STRING:
+            owners = [json_request_id(m) for m in live]
+            # other plans: only the history a transient-local subscription starts with
+            assert topic == topics.PLAN or set(owners) <= {rid, warm_rid}, \
+                f"{topic}: messages of other requests: {set(owners) - {rid, warm_rid}}"
+            mine = [m for m, owner in zip(live, owners) if owner == rid]
+            earlier = [m for m, owner in zip(live, owners) if owner == warm_rid]
+        else:
+            mine, earlier = live[len(live) - len(recorded[topic]):], \
+                live[:len(live) - len(recorded[topic])]
+        # anything before this plan's messages is the tail of the warm-up's
+        assert earlier == warm_up_recorded[topic][len(warm_up_recorded[topic]) - len(earlier):], \
+            f"{topic}: messages received that neither plan recorded"
+        assert len(recorded[topic]) == len(mine), f"{topic}: bag and live subscriber differ"
+        msg_type = message_class(type_name)
+        for index, (in_bag, received) in enumerate(zip(recorded[topic], mine)):
             # The sender's alignment gaps carry whatever its reused buffer held before (e.g.
             # the tail of a longer string); the bag holds them zeroed, otherwise byte for byte.
-            assert in_bag == wire_bytes(received, topics.TYPES[topic]), (
-                f"{topic} message {index}: bag and live subscriber differ")
+            assert in_bag == received, f"{topic} message {index}: bag and live subscriber differ"
             assert deserialize_message(in_bag, msg_type) == deserialize_message(received, msg_type)
     assert len(recorded[topics.EVENTS]) >= 5 and len(recorded[topics.PLAN]) == 1
     assert recorded[topics.MARKERS] and recorded[topics.JOINT_STATES]
     assert load_plan(path)["postures"] == result["postures"]
     for collector in collectors.values():
         ros_client.node.destroy_subscription(collector.subscription)
+
+
+def bag_messages(path) -> dict:
+    """{topic: [CDR bytes]} of a bag, read with rosbags (independent of the product's reader)."""
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    recorded = {topic: [] for topic in RECORDED_TOPICS}
+    with AnyReader([Path(path)], default_typestore=typestore) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == dict(topics.TYPES)
+        for connection, _time, data in reader.messages():
+            recorded[connection.topic].append(bytes(data))
+    return recorded
+
+
+def json_request_id(cdr: bytes) -> str:
+    """The plan a std_msgs/String JSON message belongs to ("<plan>/<n>" for posture results)."""
+    from std_msgs.msg import String
+    request_id = str(json.loads(deserialize_message(cdr, String).data).get("request_id", ""))
+    return request_id.split("/", 1)[0]
 
 
 def test_recording_can_be_switched_off(ros_client, ros_log_dir, tmp_path):

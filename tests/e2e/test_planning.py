@@ -278,9 +278,11 @@ def test_late_subscriber_gets_the_last_plan(ros_client, events):
     assert run.response.success, run.describe()
     late = ros_client.subscribe(PLAN_TOPIC, qos(depth=1, transient_local=True))
     try:
-        received = late.wait_for(lambda ms: len(ms) >= 1, timeout=30)
-        assert received[-1] == run.plan
-        validate_json(received[-1], "plan")
+        received = late.wait_for(lambda ms: any(m.get("request_id") == "e2e-late" for m in ms),
+                                 timeout=30)
+        (plan,) = [m for m in received if m.get("request_id") == "e2e-late"]
+        assert plan == run.plan
+        validate_json(plan, "plan")
     finally:
         ros_client.unsubscribe(late)
 
