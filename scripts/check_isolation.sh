@@ -34,15 +34,12 @@ stop_intruder() {
   kill -KILL -- "-$intruder" 2>/dev/null || true
 }
 trap stop_intruder EXIT
-for _ in $(seq 120); do
-  if ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m tests.support.ros_domain --check "$first" \
-       2>/dev/null | grep -q "/contact_planner/plan_contacts"; then
-    break
-  fi
-  sleep 1
-done
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m tests.support.ros_domain --check "$first" \
-  | grep -q "/contact_planner/plan_contacts" || { echo "check_isolation: the intruder did not come up" >&2; cat "$intruder_log" >&2; exit 1; }
+if ! (cd "$ROOT" && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python -m tests.support.ros_domain \
+        --check "$first" --expect /contact_planner/plan_contacts --listen 180 >/dev/null); then
+  echo "check_isolation: the intruder did not come up" >&2
+  cat "$intruder_log" >&2
+  exit 1
+fi
 
 suite_log="$clone/test.log"
 echo "check_isolation: running the clone's scripts/test.sh (log: $suite_log)"

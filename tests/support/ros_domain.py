@@ -29,7 +29,8 @@ from /proc on every run, so a machine with another range gets the IDs that are s
 ``--first`` prints only the candidate a session would try first (with
 CONTACT_PLANNING_TEST_DOMAIN_SEED set, the order is reproducible: scripts/check_isolation.sh
 uses that to occupy the domain the suite would pick first); ``--check ID`` reports what a
-short discovery sees on domain ID.
+short discovery sees on domain ID (exit 1 if anything), ``--check ID --expect NAME --listen S``
+waits up to S seconds for NAME to be seen (exit 0 when it is).
 """
 from __future__ import annotations
 
@@ -108,11 +109,12 @@ def _inherited_domain() -> list:
 # --------------------------------------------------------------------------------------------
 # Is a domain in use
 # --------------------------------------------------------------------------------------------
-def domain_activity(domain_id: int, listen_s: float = LISTEN_S) -> list:
+def domain_activity(domain_id: int, listen_s: float = LISTEN_S, expect: str | None = None) -> list:
     """What a short discovery on `domain_id` sees of other participants: their node names,
     topics and services (empty: nobody there). Discovery as the suite's nodes have it
     (ROS_AUTOMATIC_DISCOVERY_RANGE as set, LOCALHOST by default): whoever it cannot see
-    cannot see the suite either. Returns as soon as something is seen."""
+    cannot see the suite either. Returns as soon as something is seen, or, with `expect`, as
+    soon as an item containing it is seen (e.g. a service name)."""
     import rclpy
     from rclpy.context import Context
 
@@ -126,7 +128,8 @@ def domain_activity(domain_id: int, listen_s: float = LISTEN_S) -> list:
         deadline = time.monotonic() + listen_s
         while True:
             seen = _others(node, own)
-            if seen or time.monotonic() >= deadline:
+            found = any(expect in item for item in seen) if expect else bool(seen)
+            if found or time.monotonic() >= deadline:
                 return seen
             time.sleep(0.1)
     finally:
@@ -222,13 +225,18 @@ def main(argv=None) -> int:
     parser.add_argument("--first", action="store_true",
                         help="print the candidate a session tries first (set the seed)")
     parser.add_argument("--check", type=int, metavar="ID", help="what is seen on domain ID")
+    parser.add_argument("--expect", metavar="NAME",
+                        help="with --check: listen until NAME is seen (exit 0), up to --listen s")
+    parser.add_argument("--listen", type=float, default=LISTEN_S, metavar="S")
     parser.add_argument("--choose", action="store_true",
                         help="choose a domain as a session does, print it (the lock ends here)")
     args = parser.parse_args(argv)
     seed = _seed_from_env()
     if args.check is not None:
-        seen = domain_activity(args.check)
+        seen = domain_activity(args.check, args.listen, args.expect)
         print("\n".join(seen) if seen else f"domain {args.check}: nothing seen")
+        if args.expect:
+            return 0 if any(args.expect in item for item in seen) else 1
         return 1 if seen else 0
     if args.first:
         print(candidates(seed, exclude=_inherited_domain())[0])
