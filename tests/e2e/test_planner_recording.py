@@ -108,7 +108,8 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
     path = Path(result["recording"]["path"])
     assert path.is_file() and path.name.startswith(f"{rid}_") and path.suffix == ".mcap"
 
-    recorded, warm_up_recorded = bag_messages(path), bag_messages(warm_up["recording"]["path"])
+    recorded = bag_messages(path)
+    warm_up_recorded = bag_messages(warm_up["recording"]["path"], optional=MOTION_TOPICS)
     # wait until each topic's last recorded message has arrived (then all before it have)
     deadline = time.monotonic() + 30
     for topic in RECORDED_TOPICS:
@@ -150,12 +151,16 @@ def test_bag_holds_what_a_live_subscriber_received(ros_client, nodes):
         ros_client.node.destroy_subscription(collector.subscription)
 
 
-def bag_messages(path) -> dict:
-    """{topic: [CDR bytes]} of a bag, read with rosbags (independent of the product's reader)."""
+def bag_messages(path, optional=()) -> dict:
+    """{topic: [CDR bytes]} of a bag, read with rosbags (independent of the product's reader);
+    the topics in `optional` may be absent (a plan without transitions has no motions)."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
     recorded = {topic: [] for topic in RECORDED_TOPICS}
     with AnyReader([Path(path)], default_typestore=typestore) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == dict(topics.TYPES)
+        channels = {c.topic: c.msgtype for c in reader.connections}
+        expected = {t: kind for t, kind in topics.TYPES.items()
+                    if t in channels or t not in optional}
+        assert channels == expected
         for connection, _time, data in reader.messages():
             recorded[connection.topic].append(bytes(data))
     return recorded
