@@ -73,6 +73,15 @@ class TimeSplit:
 SPLIT = None   # main() installs a TimeSplit; other importers get the plain classes
 
 
+def generator_of(library, scenario):
+    """The scenario's generator, its compiled model built first (this checkout's generator
+    offers one; an older checkout's has none: bench_posture_ab runs both with this file)."""
+    generator = PostureGenerator(System(library.load_scenario(scenario), library))
+    if hasattr(generator, "compiled_model"):
+        generator.compiled_model(wait=True)
+    return generator
+
+
 def run_one(generator, request):
     if SPLIT is not None:
         SPLIT.reset()
@@ -121,7 +130,7 @@ def plan_problems(library, hessian):
     """Every posture of the expected plans, warm-started along the plan as the planner does."""
     records = []
     for scenario, plan in PLANS.items():
-        generator = PostureGenerator(System(library.load_scenario(scenario), library))
+        generator = generator_of(library, scenario)
         previous = None
         for contacts in plan:
             request = {"contacts": contacts, "options": {"hessian": hessian},
@@ -139,8 +148,8 @@ def random_problems(library, hessian, args):
     records = []
     rng = np.random.default_rng(args.seed)   # the same guesses for every mode
     scenario = "seed_s1_one_platform"
-    system = System(library.load_scenario(scenario), library)
-    generator = PostureGenerator(system)
+    generator = generator_of(library, scenario)
+    system = generator.system
     for contacts in RANDOM_SETS:
         for _ in range(args.random):
             request = {"contacts": contacts, "initial_guess": random_guess(system, rng),

@@ -389,6 +389,8 @@ class CollisionMargins:
         self.mask_second = system.support_mask[[geometries[k].joint_id for k in self.second]] \
             if pairs else np.zeros((0, layout.nv), bool)
         self.distances = PairDistances(system)
+        joints = np.array([g.joint_id for g in geometries], int)
+        self.joint_first, self.joint_second = joints[self.first], joints[self.second]
         radii = np.array([_core_radius(g.shape) for g in geometries])
         self.radius_first = radii[self.first] if pairs else np.zeros(0)
         self.radius_second = radii[self.second] if pairs else np.zeros(0)
@@ -410,6 +412,18 @@ class CollisionMargins:
         jac[:, :self.layout.nv] = ((along + cross(p2, normals) @ ang) * self.mask_second
                                    - (along + cross(p1, normals) @ ang) * self.mask_first)
         return values, jac
+
+    def near_cores(self, multipliers):
+        """The pairs that enter the Hessian (see add_hessian): their multipliers, normals, core
+        points, radii sums, and the rows' indices; None when there are none."""
+        near = self.values < self.lower + CURVATURE_DISTANCE
+        if not near.any():
+            return None
+        p1, p2, normals = (w[near] for w in self.witnesses)
+        core1 = p1 - self.radius_first[near][:, None] * normals
+        core2 = p2 + self.radius_second[near][:, None] * normals
+        return (multipliers[near], normals, core1, core2,
+                self.radius_first[near] + self.radius_second[near], np.flatnonzero(near))
 
     def add_hessian(self, kin, curv, x, multipliers, hessian):
         """The distance as |c2 - c1| - r1 - r2 between core points fixed on their bodies.

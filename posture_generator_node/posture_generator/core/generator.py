@@ -5,6 +5,7 @@ import cyipopt
 import numpy as np
 import pinocchio as pin
 
+from . import compiled as compiled_models
 from . import errors
 from .constraints import Layout, PairDistances
 from .errors import RequestError
@@ -59,10 +60,41 @@ class _Phase:
 class PostureGenerator:
     """Solves postures of one System; the System (models, geometry) is built once and reused."""
 
-    def __init__(self, system):
+    def __init__(self, system, compiled=None, compile_after: int = 1):
+        """compiled: where compiled models come from (default: the process's shared
+        compiled.CompiledModels); compile_after: how many solves of this System before its model
+        is compiled (the service waits for repeated requests of an inline system)."""
         self.system = system
         self._pair_distances = PairDistances(system)
         self._reach = ReachBounds(system)
+        self._models = compiled if compiled is not None else compiled_models.shared_models()
+        self._compile_after = int(compile_after)
+        self._solves = 0
+        self._spec = self._key = None
+        self._compiled = None
+
+    def compiled_model(self, wait: bool = False):
+        """The System's compiled model (None while it is being built, or without a compiler:
+        the Python callbacks serve meanwhile). wait: block until the build has finished."""
+        if self._compiled is None and self._models.status == "ready":
+            if self._spec is None:
+                self._spec = compiled_models.model_spec(self.system)
+                self._key = compiled_models.spec_key(self._spec)
+            model = (self._models.wait(self._spec, self._key) if wait else
+                     self._models.request(self._spec, self._key, self.system.name))
+            self._compiled = model.fresh() if model is not None else None
+        return self._compiled
+
+    def derivatives(self) -> str:
+        """How this System's derivatives are evaluated now, for the result and the logs."""
+        if self._compiled is not None:
+            return "compiled"
+        if self._models.status != "ready":
+            return f"python ({self._models.status})"
+        failure = self._models.failure(self._key) if self._key else None
+        if failure:
+            return f"python (the compile failed: {failure})"
+        return "python (compiled model not built yet)"
 
     def solve(self, request: dict) -> dict:
         system = self.system
@@ -78,6 +110,9 @@ class PostureGenerator:
         weights = {**system.scenario.get("weights", {}), **request.get("weights", {})}
 
         started = time.perf_counter()
+        self._solves += 1
+        if self._solves >= self._compile_after:
+            self.compiled_model()
         deadline = started + float(options["time_limit_s"])
         candidates = system.collision_pairs(contacts)
         problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
@@ -92,7 +127,8 @@ class PostureGenerator:
                   "ipopt_message": _text(final.info["status_msg"]),
                   "optimal": bool(final.status == "solved" and final.converged),
                   "collision_pairs_checked": len(candidates),
-                  "collision_pairs_constrained": len(final.active)}
+                  "collision_pairs_constrained": len(final.active),
+                  "derivatives": self.derivatives()}
         if unreachable:
             solver["unreachable"] = unreachable
         result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
@@ -122,8 +158,7 @@ class PostureGenerator:
         q, x, active = self._starting_point(q_ref, problem.contacts, problem.fixed,
                                             problem.candidates, problem.margin)
         outcome = _Phase()
-        outcome.nlp = PostureNLP(self.system, problem.contacts, q, problem.fixed, problem.goal,
-                                 weights, active, problem.margin)
+        outcome.nlp = self._nlp(problem, q, weights, active)
         outcome.x, outcome.active, outcome.status = x, active, "infeasible"
         outcome.info = {"status": -199, "status_msg": b"not run: the contacts are out of reach"}
         outcome.violation = outcome.nlp.max_violation(x)
@@ -164,8 +199,7 @@ class PostureGenerator:
         outcome = _Phase()
         start, restarted = (q_ref, x), False
         for round_index in range(MAX_COLLISION_ROUNDS):
-            nlp = PostureNLP(system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
-                             active, problem.margin)
+            nlp = self._nlp(problem, q_ref, weights, active)
             nlp.keep_best = keep_best or first_feasible
             nlp.stop_when_feasible = first_feasible
             nlp.stall_window = problem.stall_iterations if first_feasible else None
@@ -213,10 +247,13 @@ class PostureGenerator:
         outcome.feasible = outcome.status == "solved"
         return outcome
 
+    def _nlp(self, problem, q_ref, weights, active):
+        return PostureNLP(self.system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
+                          active, problem.margin, compiled=self._compiled)
+
     def _reevaluate(self, problem, phase, weights):
         """Phase 1's posture described with the full objective (when phase 2 found nothing better)."""
-        nlp = PostureNLP(self.system, problem.contacts, phase.nlp.kin.q, problem.fixed, problem.goal,
-                         weights, phase.active, problem.margin)
+        nlp = self._nlp(problem, phase.nlp.kin.q, weights, phase.active)
         outcome = _Phase()
         outcome.nlp, outcome.x, outcome.active = nlp, _recentre(phase.nlp, phase.x), phase.active
         outcome.status, outcome.info, outcome.converged = "solved", phase.info, False

@@ -19,8 +19,7 @@ class Kinematics:
         pin.updateFramePlacements(model, data)
         # World-frame joint twists, one column per dof (linear rows first, as in pinocchio).
         self.columns = data.J.copy()
-        self.gravity_torque = pin.computeGeneralizedGravity(model, data, self.q).copy()
-        self.gravity_torque_dq = pin.computeGeneralizedGravityDerivatives(model, data, self.q).copy()
+        self._gravity = None
         pin.updateGeometryPlacements(model, data, system.geometry_model, system.geometry_data)
         # This point's placements outlive the next point's computation, which overwrites data:
         # one C++ copy of each vector (listed for quick indexing; the lists refer into the
@@ -31,6 +30,21 @@ class Kinematics:
         self._geometry_vector = system.geometry_data.oMg.copy()
         self.geometry_placements = self._geometry_vector.tolist()   # by System.geometries index
         self.frame_placements = data.oMf
+
+    @property
+    def gravity_torque(self) -> np.ndarray:
+        """G(q) and its derivative along the joint columns, on first use: the compiled model
+        (compiled_parts.py) has its own and never asks."""
+        if self._gravity is None:
+            model, data = self.system.model, self.system.data
+            self._gravity = (pin.computeGeneralizedGravity(model, data, self.q).copy(),
+                             pin.computeGeneralizedGravityDerivatives(model, data, self.q).copy())
+        return self._gravity[0]
+
+    @property
+    def gravity_torque_dq(self) -> np.ndarray:
+        self.gravity_torque
+        return self._gravity[1]
 
     def frame(self, frame_id: int) -> pin.SE3:
         return self.frame_placements[frame_id]

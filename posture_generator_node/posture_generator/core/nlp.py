@@ -8,17 +8,22 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Layout, PatchInside,
-                          StaticTorques)
-from .curvature import Curvature
+from .compiled_parts import CompiledParts
+from .constraints import (CURVATURE_DISTANCE, INF, CollisionMargins, ContactPose, FrictionCones,
+                          Layout, PatchInside, StaticTorques)
+from .curvature import Curvature, cross
 from .kinematics import Kinematics
 
 FEASIBILITY_TOLERANCE = 1e-5  # largest accepted violation of any constraint (m, rad, N, N m)
 
 
 class PostureNLP:
+    """compiled: the System's CompiledModel (compiled.py) evaluates the smooth rows, their
+    derivatives and Hessian; without it the Python blocks of constraints.py do (same rows, same
+    order, a declared sparsity that is a superset of the true one)."""
+
     def __init__(self, system, contacts, q_ref, fixed_locations, goal, weights, collision_pairs,
-                 margin):
+                 margin, compiled=None):
         self.system, self.contacts, self.q_ref = system, contacts, q_ref
         self.layout = Layout(system.model.nv, contacts)
         self.goal = goal
@@ -52,6 +57,11 @@ class PostureNLP:
         self.force_unit = self._force_unit()
         self.hessian_rows, self.hessian_cols = np.tril_indices(self.n)
         self.multi_dof_columns = _multi_dof_columns(system.model)
+        self.parts = None
+        if compiled is not None:
+            self.parts = CompiledParts(compiled, system, contacts, self.layout, q_ref, goal,
+                                       self.w_object)
+            self._compiled_structures()
         self._cached_key = None   # the bytes of the x that g, f and their derivatives are at
         self.objective_scale = 1.0
         self.iterations = 0
@@ -90,6 +100,13 @@ class PostureNLP:
             return
         nv = self.layout.nv
         kin = Kinematics(self.system, self.q_ref, x[:nv])
+        if self.parts is not None:
+            self._evaluate_compiled(kin, x)
+            self.kin = kin
+            self._cached_key = key
+            if self.keep_best:
+                self._remember_if_best(x)
+            return
         values, jacs = [], []
         for block in self.blocks:
             v, j = block.calc(kin, x)
@@ -107,6 +124,141 @@ class PostureNLP:
         self._cached_key = key
         if self.keep_best:
             self._remember_if_best(x)
+
+    def _compiled_structures(self):
+        """Sparse Jacobian and Hessian structures of the compiled evaluation, and the index of
+        each source value in them."""
+        parts, n, nv = self.parts, self.n, self.layout.nv
+        collision_rows, collision_cols = np.nonzero(self.collisions.structure())
+        self._collision_entries = (collision_rows, collision_cols)
+        rows = np.concatenate([parts.source_rows, parts.size + collision_rows])
+        cols = np.concatenate([parts.source_cols, collision_cols])
+        unique, self._jacobian_targets = np.unique(rows * n + cols, return_inverse=True)
+        self.rows, self.cols = unique // n, unique % n
+        self.structure = np.zeros((self.m, n), bool)
+        self.structure[self.rows, self.cols] = True
+        torque = (self.rows >= parts.torque_row) & (self.rows < parts.size)
+        self._torque_entries = np.flatnonzero(torque)
+        self._torque_entry_rows = self.rows[torque] - parts.torque_row
+        act = self.system.actuated_dofs
+        actuated = np.zeros(nv, bool)
+        actuated[act] = True
+        self._actuated_mask = actuated.astype(float)
+        # Hessian: compiled sources, J^T J of the actuated torques, the regularisation's
+        # diagonal, the collision rows' curvature among the dofs that move their bodies
+        h_rows, h_cols = parts.hessian_sources()
+        torque_pattern = self.structure[parts.torque_row + act]
+        products = (torque_pattern.T.astype(int) @ torque_pattern.astype(int)) > 0
+        self._gauss_newton = np.nonzero(np.tril(products))
+        moved = self.collisions.mask_first | self.collisions.mask_second
+        coupled = (moved.T.astype(int) @ moved.astype(int)) > 0 if len(moved) else \
+            np.zeros((nv, nv), bool)
+        self._collision_hessian_entries = np.nonzero(np.tril(coupled))
+        diagonal = np.arange(n)
+        all_rows = np.concatenate([h_rows, self._gauss_newton[0], diagonal,
+                                   self._collision_hessian_entries[0]])
+        all_cols = np.concatenate([h_cols, self._gauss_newton[1], diagonal,
+                                   self._collision_hessian_entries[1]])
+        unique, self._hessian_targets = np.unique(all_rows * n + all_cols, return_inverse=True)
+        self.hessian_rows, self.hessian_cols = unique // n, unique % n
+        self._regularization_diagonal = np.zeros(n)
+        self._regularization_diagonal[:nv] = self.regularized_dofs
+        self._regularization_diagonal[self.force_columns] = 1.0 / self.force_unit ** 2
+
+    def _evaluate_compiled(self, kin, x):
+        parts, nv = self.parts, self.layout.nv
+        smooth, torque, jacobian, goal, goal_gradient = parts.evaluate(x)
+        collision_values, collision_jac = self.collisions.calc(kin, x)
+        collision_jac[:, :nv] = collision_jac[:, :nv] @ kin.dq_dx
+        self.g = np.concatenate([smooth, collision_values])
+        sources = np.concatenate([jacobian, collision_jac[self._collision_entries]])
+        self.jac_values = np.bincount(self._jacobian_targets, weights=sources,
+                                      minlength=len(self.rows))
+        self.torque = torque
+        # objective: goal term (compiled), torques of the actuated joints, regularisation
+        act = self.system.actuated_dofs
+        torque_term = float(torque[act] @ torque[act])
+        grad = np.bincount(self.cols[self._torque_entries], minlength=self.n, weights=(
+            2.0 * self.w_torque * (torque * self._actuated_mask)[self._torque_entry_rows]
+            * self.jac_values[self._torque_entries]))
+        grad[:nv] += goal_gradient
+        dq = x[:nv] * self.regularized_dofs
+        forces = x[self.force_columns] / self.force_unit
+        regularization_term = float(dq @ dq + forces @ forces)
+        grad[:nv] += 2.0 * self.w_regularization * dq
+        grad[self.force_columns] += 2.0 * self.w_regularization * forces / self.force_unit
+        distance_term = goal / self.w_object if self.w_object else 0.0
+        self.terms = {"object_distance": distance_term, "torque": torque_term,
+                      "regularization": regularization_term}
+        self.f = goal + self.w_torque * torque_term + self.w_regularization * regularization_term
+        self.grad = grad
+
+    def _compiled_hessian(self, x, multipliers, objective_factor):
+        """Hessian values on (hessian_rows, hessian_cols): the compiled smooth parts exact, the
+        collision rows as constraints.CollisionMargins.add_hessian approximates them."""
+        parts, nv = self.parts, self.layout.nv
+        torque_weights = multipliers[parts.torque_row:parts.size] + (
+            2.0 * objective_factor * self.w_torque * self.torque * self._actuated_mask)
+        smooth = parts.hessian(x, multipliers, torque_weights, objective_factor)
+        # J^T J of w_t |tau_act|^2
+        jac_t = np.zeros((nv, self.n))
+        jac_t[self._torque_entry_rows, self.cols[self._torque_entries]] = \
+            self.jac_values[self._torque_entries]
+        jac_t = jac_t[self.system.actuated_dofs]
+        products = jac_t.T @ jac_t
+        gauss_newton = 2.0 * objective_factor * self.w_torque * products[self._gauss_newton]
+        regularization = 2.0 * objective_factor * self.w_regularization * self._regularization_diagonal
+        collision = self._collision_hessian(x, multipliers[parts.size:])
+        values = np.concatenate([smooth, gauss_newton, regularization,
+                                 collision[self._collision_hessian_entries]])
+        return np.bincount(self._hessian_targets, weights=values, minlength=len(self.hessian_rows))
+
+    def _collision_hessian(self, x, multipliers):
+        """The collision rows' curvature in the dq variables (nv x nv, lower triangle), with the
+        approximation of constraints.CollisionMargins.add_hessian: the distance as
+        |c2 - c1| - r1 - r2 between core points fixed on their bodies. The fixed points' own
+        curvature is compiled (body_points_hessian), the norm's is J^T (I - n n^T) J / |c2 - c1|."""
+        kin, nv = self.kin, self.layout.nv
+        hessian = np.zeros((nv, nv))
+        near = self.collisions.near_cores(multipliers) if self.collisions.size else None
+        if near is None:
+            return hessian
+        lam, normals, core1, core2, radii, index = near
+        collisions = self.collisions
+        joints = np.concatenate([collisions.joint_second[index], collisions.joint_first[index]])
+        weights = lam[:, None] * normals
+        rows, cols, values = self.parts.body_points_hessian(
+            x, joints, np.vstack([core2, core1]), np.vstack([weights, -weights]))
+        hessian[rows, cols] = values
+        rounded = radii > 0.0
+        if rounded.any():
+            lin, ang = kin.columns[:3].T, kin.columns[3:].T          # nv x 3
+            def velocity(points, masks):                            # P x nv x 3, dq columns
+                moving = (lin[None] + cross(ang[None], points[:, None, :])) * masks[:, :, None]
+                return np.einsum("plc,lk->pkc", moving, kin.dq_dx)
+            spread = (velocity(core2[rounded], collisions.mask_second[index][rounded])
+                      - velocity(core1[rounded], collisions.mask_first[index][rounded]))
+            along = np.einsum("plc,pc->pl", spread, normals[rounded])
+            gap = np.linalg.norm(core2[rounded] - core1[rounded], axis=1)
+            scale = lam[rounded] / np.maximum(gap, 1e-6)
+            hessian += np.tril(np.einsum("p,plc,pmc->lm", scale, spread, spread)
+                               - np.einsum("p,pl,pm->lm", scale, along, along))
+        return hessian
+
+    def _integration_curvature(self, x, gradient_x):
+        """sum_k (dL/dv_k) d2 v_k / dx_a dx_b for the multi-dof joints (dq_dx depends on dq)."""
+        nv = self.layout.nv
+        dq_dx = self.kin.dq_dx
+        gradient_v = np.linalg.solve(dq_dx.T, gradient_x[:nv])
+        model, step = self.system.model, 1e-7
+        dq = x[:nv].copy()
+        curvature = np.zeros((nv, nv))
+        for col in self.multi_dof_columns:
+            dq[col] += step
+            moved = pin.dIntegrate(model, self.q_ref, dq, pin.ArgumentPosition.ARG1)
+            dq[col] -= step
+            curvature[:, col] += (moved - dq_dx).T @ gradient_v / step
+        return curvature
 
     def _objective(self, kin, x):
         grad = np.zeros(self.n)
@@ -159,6 +311,9 @@ class PostureNLP:
 
     def hessian(self, x, multipliers, objective_factor):
         self._evaluate(x)
+        if self.parts is not None:
+            return self._compiled_hessian(np.asarray(x, float), np.asarray(multipliers),
+                                          float(objective_factor))
         full = self.lagrangian_hessian(x, np.asarray(multipliers), float(objective_factor))
         return full[self.hessian_rows, self.hessian_cols]
 
@@ -170,6 +325,12 @@ class PostureNLP:
         the variables. Collision rows hold their witness points' cores fixed (an approximation).
         """
         self._evaluate(x)
+        if self.parts is not None:
+            full = np.zeros((self.n, self.n))
+            values = self._compiled_hessian(np.asarray(x, float), np.asarray(multipliers),
+                                            float(objective_factor))
+            full[self.hessian_rows, self.hessian_cols] = values
+            return full + np.tril(full, -1).T
         kin, nv = self.kin, self.layout.nv
         curv = Curvature(kin)
         tangent = np.zeros((self.n, self.n))   # q rows and columns along the joint columns
@@ -218,14 +379,7 @@ class PostureNLP:
             # + sum_k (dL/dv_k) d2 v_k / dx_a dx_b: how dIntegrate itself changes with dq
             gradient_x = objective_factor * self.grad + np.bincount(
                 self.cols, weights=self.jac_values * multipliers[self.rows], minlength=self.n)
-            gradient_v = np.linalg.solve(dq_dx.T, gradient_x[:nv])
-            model, step = self.system.model, 1e-7
-            dq = x[:nv].copy()
-            for col in self.multi_dof_columns:
-                dq[col] += step
-                moved = pin.dIntegrate(model, self.q_ref, dq, pin.ArgumentPosition.ARG1)
-                dq[col] -= step
-                hessian[:nv, col] += (moved - dq_dx).T @ gradient_v / step
+            hessian[:nv, :nv] += self._integration_curvature(x, gradient_x)
         return 0.5 * (hessian + hessian.T)
 
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, *args):
