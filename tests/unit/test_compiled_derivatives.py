@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from posture_generator.core import ModelLibrary, PostureGenerator, System
-from posture_generator.core import compiled as compiled_module
 from posture_generator.core.compiled import CompiledModels, ModelView, model_spec, spec_key
 from posture_generator.core.constraints import PairDistances
 from posture_generator.core.kinematics import Kinematics
@@ -45,10 +44,13 @@ def system_of(name):
     return _SYSTEMS[name]
 
 
+_MODELS = CompiledModels()   # the machine's cache, whatever CONTACT_PLANNING_DERIVATIVES says
+
+
 def compiled_of(system):
     spec = model_spec(system)
-    model = compiled_module.shared_models().wait(spec, spec_key(spec))
-    assert model is not None, compiled_module.shared_models().failure(spec_key(spec))
+    model = _MODELS.wait(spec, spec_key(spec))
+    assert model is not None, _MODELS.failure(spec_key(spec))
     return model.fresh()
 
 

@@ -17,6 +17,7 @@ Python callbacks are all there is, and `status` says why.
 """
 import ctypes
 import hashlib
+import importlib.util
 import json
 import logging
 import os
@@ -277,10 +278,8 @@ class CompiledModels:
         if self.cc is None:
             return ("no C compiler found (set CC, or install gcc): the derivatives are evaluated "
                     "by the Python callbacks, several times slower")
-        try:
-            import casadi  # noqa: F401
-        except ImportError as exc:
-            return f"CasADi is not importable ({exc}): Python callbacks"
+        if importlib.util.find_spec("casadi") is None:
+            return "CasADi is not installed: Python callbacks"
         return "ready"
 
     def request(self, spec: dict, key: str, name: str = "") -> CompiledModel | None:

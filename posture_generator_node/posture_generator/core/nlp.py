@@ -9,8 +9,8 @@ import numpy as np
 import pinocchio as pin
 
 from .compiled_parts import CompiledParts
-from .constraints import (CURVATURE_DISTANCE, INF, CollisionMargins, ContactPose, FrictionCones,
-                          Layout, PatchInside, StaticTorques)
+from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Layout, PatchInside,
+                          StaticTorques)
 from .curvature import Curvature, cross
 from .kinematics import Kinematics
 

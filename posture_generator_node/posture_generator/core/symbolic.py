@@ -234,7 +234,7 @@ class SymbolicRows:
         self.free_joints = list(view.free_joints)
 
     def base(self):
-        sym, nv = self.symbolic, self.system.model.nv
+        sym = self.symbolic
         count = len(self.free_joints)
         weights = ca.SX.sym("goal_weights", count)
         targets = ca.SX.sym("goal_targets", 3 * count)

@@ -1,0 +1,255 @@
+"""How one posture is solved: phases, restarts, collision rounds and stop rules.
+
+PostureGenerator (generator.py) turns a request into a problem (contacts, fixed locations, goal,
+candidate collision pairs, options) and a starting configuration; this strategy runs Ipopt on
+PostureNLPs (nlp.py) until it has a verdict:
+
+1. Feasibility phase (`_find_feasible`): the objective is only the small regularisation, the
+   Hessian a limited-memory SR1 update; Ipopt stops at the first iterate that satisfies every
+   constraint (PostureNLP.stop_when_feasible), after max_iterations (150), or when the
+   constraint violation stalls (stall_iterations). Starts: the request's guess, then (restarts
+   = 1) the scenario's initial guess. A whole budget without a valid point is "infeasible".
+2. Objective phase (`solve`): the full objective (goal distance, torques, regularisation) from
+   the feasible point, recentred (q_ref := q); the best feasible iterate Ipopt passes is kept
+   (keep_best), so a run that stops early still returns a valid, improved posture; when it finds
+   none, phase 1's posture is reported with the full objective (`_reevaluate`).
+3. Collision rounds (`_solve_phase`, in both phases): only pairs within ACTIVATION_DISTANCE of
+   their margin are constraints; after a run, pairs that came closer than the margin are added
+   (with the newly near ones) and Ipopt runs again from that point, MAX_COLLISION_ROUNDS at most.
+   In the objective phase a round that fails from its colliding point restarts once from the
+   phase's (valid) start with the enlarged pair set.
+4. Stop rules: Ipopt's tol / acceptable_* options (`_run_ipopt`), the iteration budgets, and
+   the wall-clock deadline of options.time_limit_s, checked every iteration.
+"""
+import time
+
+import cyipopt
+import numpy as np
+
+from .nlp import FEASIBILITY_TOLERANCE
+
+DEFAULT_REGULARIZATION = 1e-3   # weight of the regularisation, the feasibility phase's objective
+ACTIVATION_DISTANCE = 0.15
+# The feasibility phase gives up when its constraint violation has not halved within this many
+# iterations (options.stall_iterations): the violation of an unreachable contact plateaus from
+# the first tens of iterations. Tuned on quasi-Newton runs; exact Newton plateaus on its way to
+# feasible points too, so there the default is to use the whole budget.
+DEFAULT_STALL_ITERATIONS = {"limited-memory": 20, "exact": 0}
+MAX_COLLISION_ROUNDS = 4
+
+IPOPT_SOLVED = (0, 1)
+IPOPT_INFEASIBLE = (2, 3, 4, -2)
+IPOPT_ITERATIONS = (-1,)
+IPOPT_TIME = (-4, -5)
+IPOPT_USER_STOP = 5  # our intermediate callback stops at the wall-clock deadline
+
+
+class _Problem:
+    """What stays the same across the phases and collision rounds of one solve."""
+
+    def __init__(self, contacts, fixed, goal, candidates, margin, options, deadline):
+        self.contacts, self.fixed, self.goal = contacts, fixed, goal
+        self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
+        self.max_iterations = int(options["max_iterations"])
+        stall = options["stall_iterations"]
+        self.stall_iterations = int(DEFAULT_STALL_ITERATIONS[options["hessian"]] if stall is None
+                                    else stall)
+
+
+class _Phase:
+    """The outcome of one phase: its last NLP, point, status and bookkeeping."""
+
+    def __init__(self):
+        self.nlp, self.x, self.active = None, None, []
+        self.status, self.converged, self.feasible = "solver_error", False, False
+        self.iterations, self.violation = 0, float("inf")
+        self.info = {"status": -199, "status_msg": b"not run"}
+
+
+class SolveStrategy:
+    """The phases of one System's solves. nlp(problem, q_ref, weights, active) builds a
+    PostureNLP, starting_point(q, problem) gives (q, x, active) for a starting configuration."""
+
+    def __init__(self, system, pair_distances, nlp, starting_point):
+        self.system, self._pair_distances = system, pair_distances
+        self.nlp, self.starting_point = nlp, starting_point
+
+    def solve(self, problem, q_ref, weights):
+        """Phase 1 decides feasibility: only the small regularisation as objective, which Ipopt
+        solves in a few tens of iterations. Phase 2 then minimises the thesis's objective from
+        that feasible point and keeps the best feasible iterate it passes through, so a
+        quasi-Newton run that does not settle still returns a valid, improved posture."""
+        options = problem.options
+        feasibility = {"object_distance": 0.0, "torque": 0.0,
+                       "regularization": weights.get("regularization", DEFAULT_REGULARIZATION)}
+        phase1 = self._find_feasible(problem, q_ref, feasibility, int(options["restarts"]))
+        if phase1.status != "solved":
+            return phase1
+        problem.max_iterations = int(options["optimization_iterations"])
+        phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
+                                   phase1.active, weights, keep_best=True)
+        final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
+        final.iterations += phase1.iterations
+        return final
+
+    def _find_feasible(self, problem, q_ref, weights, restarts):
+        """Phase 1 from the request's guess, then (multi-start) from the scenario's."""
+        phase = None
+        for start in self._starts(q_ref, restarts):
+            attempt = self._solve_phase(problem, *self.starting_point(start, problem),
+                weights, first_feasible=True)
+            if phase is not None:
+                attempt.iterations += phase.iterations
+            phase = attempt
+            if attempt.status in ("solved", "time_limit"):
+                break
+        if phase.status == "iteration_limit":
+            # A local solver never proves infeasibility; a whole iteration budget without one
+            # point that satisfies every constraint is our verdict that none is within reach.
+            phase.status = "infeasible"
+        return phase
+
+    def _starts(self, q_ref, restarts):
+        """The requested initial guess, then (multi-start) the scenario's own initial guess."""
+        yield q_ref
+        if restarts > 0 and not np.allclose(q_ref, self.system.q_default):
+            yield self.system.q_default
+
+    def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False, first_feasible=False):
+        """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
+        outcome = _Phase()
+        start, restarted = (q_ref, x), False
+        for round_index in range(MAX_COLLISION_ROUNDS):
+            nlp = self.nlp(problem, q_ref, weights, active)
+            nlp.keep_best = keep_best or first_feasible
+            nlp.stop_when_feasible = first_feasible
+            nlp.stall_window = problem.stall_iterations if first_feasible else None
+            remaining = problem.deadline - time.perf_counter()
+            if remaining <= 0:
+                outcome.status = "time_limit"
+                if outcome.nlp is None:  # out of time before the first run: report the start
+                    outcome.nlp, outcome.x, outcome.active = nlp, x, active
+                break
+            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining)
+            outcome.iterations += nlp.iterations
+            outcome.info = info
+            if nlp.keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
+                x = nlp.best_x  # the best feasible iterate of a run that did not converge
+                outcome.converged = False
+            else:
+                outcome.converged = _status_of(info["status"]) == "solved"
+            outcome.nlp, outcome.x, outcome.active = nlp, x, active
+            violation = nlp.max_violation(x)  # evaluates at x before distances are looked at
+            feasible = violation <= FEASIBILITY_TOLERANCE
+            outcome.status = "solved" if feasible else _status_of(info["status"])
+            if nlp.stalled and not feasible:
+                outcome.status = "iteration_limit"   # no progress towards feasibility
+            if outcome.status == "solved" and not feasible:
+                outcome.status = "infeasible"
+            if not feasible and keep_best and round_index > 0 and not restarted:
+                # The objective phase began at a valid posture: when a round with the pairs
+                # that came close fails from that round's (colliding) point, go back to the
+                # phase's start, which satisfies them all, and optimise with them from there.
+                (q_ref, x), restarted = start, True
+                continue
+            if not feasible:
+                break
+            violated = self._violated_pairs(nlp, problem.candidates, active, problem.margin)
+            if not violated:
+                break
+            # Pairs that came close only at this solution: constrain them and solve again from it.
+            active = sorted(set(active) | set(violated)
+                            | set(self.near_pairs(nlp.kin, problem.candidates, problem.margin)))
+            x = _recentre(nlp, x)
+            q_ref = nlp.kin.q
+            outcome.status = "infeasible"  # unless the next round clears them
+        if outcome.nlp is not None:
+            outcome.violation = outcome.nlp.max_violation(outcome.x)
+        outcome.feasible = outcome.status == "solved"
+        return outcome
+
+    def _reevaluate(self, problem, phase, weights):
+        """Phase 1's posture described with the full objective (when phase 2 found nothing better)."""
+        nlp = self.nlp(problem, phase.nlp.kin.q, weights, phase.active)
+        outcome = _Phase()
+        outcome.nlp, outcome.x, outcome.active = nlp, _recentre(phase.nlp, phase.x), phase.active
+        outcome.status, outcome.info, outcome.converged = "solved", phase.info, False
+        outcome.violation = nlp.max_violation(outcome.x)
+        outcome.feasible = True
+        return outcome
+
+    def near_pairs(self, kin, candidates, margin):
+        return self._pair_distances.closer_than(kin, candidates, margin + ACTIVATION_DISTANCE)
+
+    def _violated_pairs(self, nlp, candidates, active, margin):
+        active = set(active)
+        unconstrained = [p for p in candidates if p not in active]
+        return self._pair_distances.closer_than(nlp.kin, unconstrained, margin - 1e-7)
+
+    def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit):
+        problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,
+                                  cl=nlp.cl, cu=nlp.cu)
+        problem.add_option("print_level", int(options.get("print_level", 0)))
+        problem.add_option("sb", "yes")
+        if options["hessian"] == "limited-memory":
+            problem.add_option("hessian_approximation", "limited-memory")
+            # SR1 updates may be indefinite, which suits the non-convex contact constraints: on
+            # the seed scenarios they converged in a third of the iterations BFGS needed.
+            problem.add_option("limited_memory_update_type", "sr1")
+            problem.add_option("limited_memory_max_history", 10)
+            if cyipopt.IPOPT_VERSION >= (3, 14):
+                # Solve the low-rank update as one extended augmented system rather than by
+                # Sherman-Morrison, one linear solve per stored pair: 1.4x faster s2 plans.
+                problem.add_option("limited_memory_aug_solver", "extended")
+        else:
+            problem.add_option("hessian_approximation", "exact")
+        problem.add_option("max_iter", int(max_iterations))
+        problem.add_option("max_cpu_time", float(time_limit))
+        nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
+        problem.add_option("tol", float(options["tolerance"]))
+        problem.add_option("constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
+        # Quasi-Newton steps rarely drive the dual infeasibility below ~1e-3 on these problems;
+        # stop instead once the point is feasible and the objective has stopped moving.
+        problem.add_option("acceptable_tol", 1e-1)
+        problem.add_option("acceptable_obj_change_tol", 1e-2)
+        problem.add_option("acceptable_constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
+        problem.add_option("acceptable_iter", 3)
+        problem.add_option("mu_strategy", "monotone")
+        # MUMPS gets 10x its estimated workspace by default, allocated at every factorisation;
+        # twice is plenty for these small systems (Ipopt grows it if ever short): 2 % faster
+        # s2 postures, the same iterates.
+        problem.add_option("mumps_mem_percent", 100)
+        problem.add_option("fixed_variable_treatment", "make_parameter")
+        problem.add_option("bound_push", 1e-6)
+        problem.add_option("bound_frac", 1e-6)
+        # The goal term can start in the thousands (a goal metres away, weight 100): scale the
+        # objective to order one at the start so that it does not swamp the constraints.
+        nlp.objective_scale = 1.0 / max(1.0, abs(nlp.objective(np.clip(x0, nlp.lb, nlp.ub))))
+        obj_scale, x_scale, g_scale = nlp.scaling()
+        problem.set_problem_scaling(obj_scale, x_scale, g_scale)
+        problem.add_option("nlp_scaling_method", "user-scaling")
+        x0 = np.clip(x0, nlp.lb, nlp.ub)
+        x, info = problem.solve(x0)
+        return np.asarray(x), info
+
+
+def _recentre(nlp, x):
+    """Re-express x around the solution's configuration (q_ref := q, dq := 0)."""
+    x = x.copy()
+    x[:nlp.layout.nv] = 0.0
+    return x
+
+
+
+def _status_of(code: int) -> str:
+    if code in IPOPT_SOLVED:
+        return "solved"
+    if code in IPOPT_INFEASIBLE:
+        return "infeasible"
+    if code in IPOPT_ITERATIONS:
+        return "iteration_limit"
+    if code in IPOPT_TIME or code == IPOPT_USER_STOP:
+        return "time_limit"
+    return "solver_error"
+
+
