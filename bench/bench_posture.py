@@ -5,10 +5,12 @@ guess (warm-started along the plan, as the planner does), and the one-platform p
 random initial guesses within the joint limits. Each solved posture is re-verified independently
 (tests/support/verify_posture.py); a posture counts as a success only if it verifies.
 
-    python bench/bench_posture.py [--random 40] [--seed 1] [--hessian limited-memory exact]
+    python bench/bench_posture.py [--random 40] [--seed 1] [--hessian default limited-memory exact]
 
-Each problem is solved with both Hessian modes (options.hessian: limited-memory, the default,
-and exact); the top-level figures are the default mode's, `by_hessian` has both.
+Each problem is solved with each Hessian mode: `default` sends no options.hessian (the
+strategy's choice per phase: quasi-Newton for feasibility, exact Newton for the objective),
+`limited-memory` and `exact` set it for both phases; the top-level figures are the first mode's,
+`by_hessian` has all.
 
 Each solve's time is also split into our NLP callbacks (`callbacks_s`) and the rest of Ipopt's
 runs (`ipopt_s`: Ipopt itself, MUMPS, BLAS); the remainder is the generator's own work around
@@ -34,7 +36,11 @@ PLANS = {
     "seed_s3_swapped": [["C1"], ["C1", "C4"], ["C4"]],
 }
 RANDOM_SETS = [["C1"], ["C1", "C2"], ["C2"]]
-HESSIANS = ("limited-memory", "exact")   # options.hessian; the first is the generator's default
+HESSIANS = ("default", "limited-memory", "exact")   # options.hessian ("default": not set)
+
+
+def hessian_options(hessian):
+    return {} if hessian == "default" else {"hessian": hessian}
 
 
 def warm_start(previous, contacts):
@@ -54,7 +60,11 @@ class TimeSplit:
         self.callbacks_s = self.ipopt_runs_s = 0.0
         for name in self.CALLBACKS:
             setattr(PostureNLP, name, self._timed(getattr(PostureNLP, name), "callbacks_s"))
-        PostureGenerator._run_ipopt = self._timed(PostureGenerator._run_ipopt, "ipopt_runs_s")
+        try:   # where the Ipopt runs are: strategy.py, or generator.py in older checkouts
+            from posture_generator.core.strategy import SolveStrategy as runner
+        except ImportError:
+            runner = PostureGenerator
+        runner._run_ipopt = self._timed(runner._run_ipopt, "ipopt_runs_s")
 
     def _timed(self, method, total):
         def timed(*args, **kwargs):
@@ -133,7 +143,7 @@ def plan_problems(library, hessian):
         generator = generator_of(library, scenario)
         previous = None
         for contacts in plan:
-            request = {"contacts": contacts, "options": {"hessian": hessian},
+            request = {"contacts": contacts, "options": hessian_options(hessian),
                        **(warm_start(previous, contacts) if previous else {})}
             result, elapsed, verified = run_one(generator, request)
             records.append(record(scenario, contacts, "plan", hessian, result, elapsed, verified))
@@ -153,7 +163,7 @@ def random_problems(library, hessian, args):
     for contacts in RANDOM_SETS:
         for _ in range(args.random):
             request = {"contacts": contacts, "initial_guess": random_guess(system, rng),
-                       "options": {"hessian": hessian}}
+                       "options": hessian_options(hessian)}
             result, elapsed, verified = run_one(generator, request)
             records.append(record(scenario, contacts, "random", hessian, result, elapsed, verified))
         print(f"{hessian:14s} {scenario:24s} {str(contacts):18s} random x{args.random} done")

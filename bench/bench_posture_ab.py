@@ -1,8 +1,8 @@
 """bench_posture's problems solved by two checkouts, alternated: time and objective ratios.
 
 The posture generator of checkout A and of checkout B each solve the 133 problems of
-bench/bench_posture.py (limited-memory Hessian; this checkout's benchmark code, the other
-checkout's packages first on the path), in turns, so that the VM's drift cancels out of the
+bench/bench_posture.py (each with its own default options; this checkout's benchmark code, the
+other checkout's packages first on the path), in turns, so that the VM's drift cancels out of the
 ratios. Reports the ratio of the median times (all problems, and one platform with two
 contacts) and compares the objectives problem by problem, since a faster solver that stops at
 worse postures is not faster.
@@ -31,7 +31,7 @@ def solve_all(tree: Path, key: str) -> list:
     paths = [tree / "posture_generator_node", tree / "contact_planner_node", tree]
     env["PYTHONPATH"] = os.pathsep.join([str(p) for p in paths] + [env.get("PYTHONPATH", "")])
     name = f"posture_ab_{key}_run"
-    subprocess.run([sys.executable, str(BENCH / "bench_posture.py"), "--hessian", "limited-memory",
+    subprocess.run([sys.executable, str(BENCH / "bench_posture.py"), "--hessian", "default",
                     "--name", name], check=True, cwd=tree, env=env, stdout=subprocess.DEVNULL)
     path = RESULTS / f"{name}.json"
     records = json.loads(path.read_text())["records"]

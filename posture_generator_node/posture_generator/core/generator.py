@@ -16,8 +16,8 @@ from .spatial import FLIP_X, pose_to_se3, rot_z
 from .strategy import SolveStrategy, _Phase, _Problem
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
 
-DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 60, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
-                   "collision_margin": None, "hessian": "limited-memory", "stall_iterations": None,
+DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 300, "restarts": 1, "time_limit_s": 10.0, "tolerance": 1e-6,
+                   "collision_margin": None, "hessian": None, "stall_iterations": None,
                    "reach_check": True}
 
 

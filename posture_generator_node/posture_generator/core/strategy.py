@@ -52,8 +52,8 @@ class _Problem:
         self.candidates, self.margin, self.options, self.deadline = candidates, margin, options, deadline
         self.max_iterations = int(options["max_iterations"])
         stall = options["stall_iterations"]
-        self.stall_iterations = int(DEFAULT_STALL_ITERATIONS[options["hessian"]] if stall is None
-                                    else stall)
+        hessian = options.get("hessian") or PHASE_HESSIANS["feasibility"]
+        self.stall_iterations = int(DEFAULT_STALL_ITERATIONS[hessian] if stall is None else stall)
 
 
 class _Phase:
@@ -130,7 +130,8 @@ class SolveStrategy:
                 if outcome.nlp is None:  # out of time before the first run: report the start
                     outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
-            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining)
+            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining,
+                                      "feasibility" if first_feasible else "objective")
             outcome.iterations += nlp.iterations
             outcome.info = info
             if nlp.keep_best and nlp.best_x is not None and _status_of(info["status"]) != "solved":
@@ -186,35 +187,19 @@ class SolveStrategy:
         unconstrained = [p for p in candidates if p not in active]
         return self._pair_distances.closer_than(nlp.kin, unconstrained, margin - 1e-7)
 
-    def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit):
+    def _run_ipopt(self, nlp, x0, max_iterations, options, time_limit, phase):
         problem = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=nlp, lb=nlp.lb, ub=nlp.ub,
                                   cl=nlp.cl, cu=nlp.cu)
         problem.add_option("print_level", int(options.get("print_level", 0)))
         problem.add_option("sb", "yes")
-        if options["hessian"] == "limited-memory":
-            problem.add_option("hessian_approximation", "limited-memory")
-            # SR1 updates may be indefinite, which suits the non-convex contact constraints: on
-            # the seed scenarios they converged in a third of the iterations BFGS needed.
-            problem.add_option("limited_memory_update_type", "sr1")
-            problem.add_option("limited_memory_max_history", 10)
-            if cyipopt.IPOPT_VERSION >= (3, 14):
-                # Solve the low-rank update as one extended augmented system rather than by
-                # Sherman-Morrison, one linear solve per stored pair: 1.4x faster s2 plans.
-                problem.add_option("limited_memory_aug_solver", "extended")
-        else:
-            problem.add_option("hessian_approximation", "exact")
+        for name, value in phase_options(phase, options).items():
+            problem.add_option(name, value)
         problem.add_option("max_iter", int(max_iterations))
         problem.add_option("max_cpu_time", float(time_limit))
         nlp.deadline = time.perf_counter() + time_limit  # wall clock, checked every iteration
         problem.add_option("tol", float(options["tolerance"]))
         problem.add_option("constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
-        # Quasi-Newton steps rarely drive the dual infeasibility below ~1e-3 on these problems;
-        # stop instead once the point is feasible and the objective has stopped moving.
-        problem.add_option("acceptable_tol", 1e-1)
-        problem.add_option("acceptable_obj_change_tol", 1e-2)
         problem.add_option("acceptable_constr_viol_tol", FEASIBILITY_TOLERANCE / 10)
-        problem.add_option("acceptable_iter", 3)
-        problem.add_option("mu_strategy", "monotone")
         # MUMPS gets 10x its estimated workspace by default, allocated at every factorisation;
         # twice is plenty for these small systems (Ipopt grows it if ever short): 2 % faster
         # s2 postures, the same iterates.
@@ -231,6 +216,33 @@ class SolveStrategy:
         x0 = np.clip(x0, nlp.lb, nlp.ub)
         x, info = problem.solve(x0)
         return np.asarray(x), info
+
+
+# Quasi-Newton steps rarely drive the dual infeasibility below ~1e-3 on these problems; stop
+# instead once the point is feasible and the objective has stopped moving.
+QUASI_NEWTON = {
+    "hessian_approximation": "limited-memory",
+    # SR1 updates may be indefinite, which suits the non-convex contact constraints: on the seed
+    # scenarios they converged in a third of the iterations BFGS needed.
+    "limited_memory_update_type": "sr1", "limited_memory_max_history": 10,
+    "acceptable_tol": 1e-1, "acceptable_obj_change_tol": 1e-2, "acceptable_iter": 3,
+    "mu_strategy": "monotone"}
+if cyipopt.IPOPT_VERSION >= (3, 14):
+    # Solve the low-rank update as one extended augmented system rather than by Sherman-Morrison,
+    # one linear solve per stored pair: 1.4x faster s2 plans.
+    QUASI_NEWTON["limited_memory_aug_solver"] = "extended"
+# Newton steps on the exact Hessian converge: Ipopt's own stop rules (tol, and its defaults for
+# "acceptable") end the objective phase at a local optimum. Adaptive barrier updates: the phase
+# starts at a feasible point, where the monotone rule spends tens of iterations lowering mu.
+NEWTON = {"hessian_approximation": "exact", "mu_strategy": "adaptive"}
+PHASE_HESSIANS = {"feasibility": "limited-memory", "objective": "exact"}
+
+
+def phase_options(phase, options):
+    """Ipopt's options of one phase's runs: options.hessian for both phases if the request
+    sets it, else the strategy's choice per phase (PHASE_HESSIANS)."""
+    hessian = options.get("hessian") or PHASE_HESSIANS[phase]
+    return dict(QUASI_NEWTON if hessian == "limited-memory" else NEWTON)
 
 
 def _recentre(nlp, x):
