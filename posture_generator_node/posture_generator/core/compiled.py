@@ -18,6 +18,7 @@ Python callbacks are all there is, and `status` says why.
 import ctypes
 import hashlib
 import importlib.util
+import inspect
 import json
 import logging
 import os
@@ -81,8 +82,9 @@ def spec_key(spec: dict) -> str:
     import casadi
     digest = hashlib.sha256()
     digest.update(json.dumps(spec, sort_keys=True).encode())
-    for module in ("symbolic.py", "compiled.py"):
-        digest.update((Path(__file__).parent / module).read_bytes())
+    # what writes the functions: symbolic.py and the build below (not the loading code)
+    digest.update((Path(__file__).parent / "symbolic.py").read_bytes())
+    digest.update(inspect.getsource(build).encode())
     digest.update(casadi.__version__.encode())
     digest.update(" ".join(COMPILE_FLAGS).encode())
     return digest.hexdigest()[:24]
@@ -345,7 +347,7 @@ class CompiledModels:
         with spec_file:
             json.dump(spec, spec_file)
         self._builds[key] = subprocess.Popen(
-            [sys.executable, "-m", "posture_generator.core.compiled", spec_file.name,
+            [sys.executable, "-m", "posture_generator.core.build_models", "build", spec_file.name,
              str(self.cache_dir / key), self.cc],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
@@ -383,5 +385,28 @@ def _evict(cache_dir: Path):
         shutil.rmtree(old, ignore_errors=True)
 
 
-if __name__ == "__main__":
-    sys.exit(build_into_cache(*sys.argv[1:4]))
+def precompile(config_dir: str) -> int:
+    """Build the models of every scenario in <config_dir>/scenarios into the cache (setup.sh)."""
+    from .library import ModelLibrary
+    from .system import System
+    config = Path(config_dir)
+    library = ModelLibrary([config], [config / "scenarios"])
+    models = CompiledModels()
+    if models.status != "ready":
+        print(f"not compiled: {models.status}")
+        return 0
+    started, built, failed = time.perf_counter(), 0, []
+    for name in library.scenario_names():
+        spec = model_spec(System(library.load_scenario(name), library))
+        key = spec_key(spec)
+        if models.request(spec, key) is not None:
+            continue
+        built += 1
+        if models.wait(spec, key) is None:
+            failed.append(f"{name}: {models.failure(key)}")
+    for line in failed:
+        print(line, file=sys.stderr)
+    print(f"{len(library.scenario_names())} scenarios' models in {models.cache_dir} "
+          f"({built} compiled in {time.perf_counter() - started:.0f} s"
+          + (f", {len(failed)} failed" if failed else "") + ")")
+    return 1 if failed else 0
