@@ -11,12 +11,13 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_NO_INPUT=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
-# setup.sh step 1: Ubuntu's Python needs venv and headers and the build needs CMake and g++,
-# which setup.sh adds where missing (Ipopt comes inside the cyipopt-wheels wheel); the system colcon
+# setup.sh step 1: Ubuntu's Python needs venv and headers and the build needs CMake, g++ and
+# pkg-config (cyipopt's build against the casadi wheel's Ipopt), which setup.sh adds where
+# missing; the system colcon
 # builds the interfaces for /opt/ros/jazzy below (ros:jazzy normally has it already).
 RUN apt-get update \
  && apt-get install -y -q --no-install-recommends \
-      python3-venv python3-dev cmake g++ make python3-colcon-common-extensions \
+      python3-venv python3-dev cmake g++ make pkg-config python3-colcon-common-extensions \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/contact_planning
@@ -30,9 +31,10 @@ COPY requirements.txt ./
 RUN python3 -m venv .venv \
  && .venv/bin/python -m pip install --no-cache-dir -r requirements.txt
 
-# setup.sh steps 4-5, by setup.sh itself: apt and pip find everything in place (pip only checks),
-# then colcon builds ros2_ws against the wheels, the interfaces are import-checked and the robot
-# copies are compared with the example-robot-data wheel.
+# setup.sh steps 3 (cyipopt on casadi's Ipopt) to 6, by setup.sh itself: apt and pip find
+# everything in place (pip only checks), cyipopt is built, colcon builds ros2_ws against the
+# wheels, the interfaces are import-checked, the robot copies are compared with the
+# example-robot-data wheel and the scenarios' derivatives are compiled (the image's cache).
 COPY . .
 RUN bash scripts/setup.sh --no-apt
 

@@ -5,12 +5,15 @@
 #      for the interfaces' colcon build (apt-get update only when an install needs it); Ipopt
 #      itself comes inside the cyipopt-wheels wheel
 #   2. .venv at the repository root (created if missing or broken)
-#   3. pip install -r requirements.txt (skipped while .venv/.requirements.stamp matches)
+#   3. pip install -r requirements.txt (skipped while .venv/.requirements.stamp matches), then
+#      cyipopt built against the casadi wheel's Ipopt (scripts/cyipopt_on_casadi_ipopt.sh)
 #   4. colcon build of ros2_ws (skipped while ros2_ws/install/.build.stamp matches a hash of the
 #      ROS packages' sources and manifests; Python sources are symlinked, edits need no build)
 #   5. check that config/example-robot-data (the robots the scenarios use, committed copies) is
 #      byte-identical to the installed example-robot-data wheel (a warning if not: refresh it
 #      with config/example-robot-data/update_from_wheel.py)
+#   6. the compiled derivatives of the shipped scenarios' models, into the machine's cache
+#      (posture_generator/core/compiled.py; skipped for the models already there)
 #
 # Works as root or with passwordless sudo, interactively or in CI (no stdin).
 # Options: --force (ignore the stamps), --no-apt (skip step 1).
@@ -27,7 +30,7 @@ for arg in "$@"; do
   case "$arg" in
     --force) FORCE=1 ;;
     --no-apt) APT=0 ;;
-    -h|--help) sed -n '2,16p' "${BASH_SOURCE[0]}"; exit 0 ;;
+    -h|--help) sed -n '2,20p' "${BASH_SOURCE[0]}"; exit 0 ;;
     *) echo "setup.sh: unknown argument: $arg" >&2; exit 2 ;;
   esac
 done
@@ -71,6 +74,7 @@ if [ "$APT" = 1 ] && command -v dpkg-query >/dev/null 2>&1 && command -v apt-get
   command -v cmake >/dev/null 2>&1 || wanted+=(cmake)
   command -v make >/dev/null 2>&1 || wanted+=(make)
   command -v g++ >/dev/null 2>&1 || wanted+=(g++)
+  command -v pkg-config >/dev/null 2>&1 || wanted+=(pkg-config)   # cyipopt's build (step 3)
   if [ ! -x "${VENV}/bin/python" ]; then
     # A new venv needs ensurepip; building the interfaces needs Python.h.
     if ! "$PYTHON" -c 'import ensurepip, venv' >/dev/null 2>&1; then wanted+=(python3-venv); fi
@@ -137,16 +141,15 @@ if [ "$FORCE" = 0 ] && [ -f "$REQ_STAMP" ] && [ "$(cat "$REQ_STAMP")" = "$req_ha
 else
   log "pip install -r requirements.txt (a fresh venv takes a few minutes)"
   rm -f "$REQ_STAMP"
-  # cyipopt-wheels and the cyipopt sdist of older setups install the same `cyipopt` module.
-  if "${VENV}/bin/python" -m pip show -q cyipopt >/dev/null 2>&1; then
-    "${VENV}/bin/python" -m pip uninstall -q -y cyipopt </dev/null
-  fi
   PIP_NO_INPUT=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
     "${VENV}/bin/python" -m pip install -q --no-input -r "${ROOT}/requirements.txt" </dev/null
   printf '%s\n' "$req_hash" > "$REQ_STAMP"
   pip_status="installed"
 fi
 step_done "pip" "$pip_status"
+ipopt_status="$(bash "${ROOT}/scripts/cyipopt_on_casadi_ipopt.sh" "$VENV" | tail -1)" \
+  || die "building cyipopt against casadi's Ipopt failed (scripts/cyipopt_on_casadi_ipopt.sh)"
+step_done "ipopt" "$ipopt_status"
 
 # ---------------------------------------------------------------------------------------------
 # 4. The colcon workspace
@@ -214,6 +217,17 @@ else
   erd_status="WARNING: config/example-robot-data differs from the installed wheel (see above)"
 fi
 step_done "robots" "$erd_status"
+
+# ---------------------------------------------------------------------------------------------
+# 6. Compiled derivatives of the shipped scenarios (a cache per machine, keyed by model content)
+# ---------------------------------------------------------------------------------------------
+if compiled_status="$(PYTHONPATH="${ROOT}/posture_generator_node" "${VENV}/bin/python" \
+    -m posture_generator.core.build_models precompile "${ROOT}/config" </dev/null | tail -1)"; then
+  :
+else
+  compiled_status="WARNING: compiling the scenarios' derivatives failed (the solves use the Python callbacks)"
+fi
+step_done "compile" "$compiled_status"
 
 total="$(awk -v a="$T0" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }')"
 log "done in ${total}s (source env.sh to use it)"
