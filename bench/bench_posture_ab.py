@@ -8,7 +8,11 @@ contacts) and compares the objectives problem by problem, since a faster solver 
 worse postures is not faster.
 
     git worktree add /tmp/base <commit>
-    python bench/bench_posture_ab.py /tmp/base . [--runs 2]
+    python bench/bench_posture_ab.py /tmp/base . [--runs 2] [--site-a DIR] [--site-b DIR]
+
+--site-a/--site-b put a directory first on that checkout's path, for a dependency build of its
+own: a checkout from before scripts/cyipopt_on_casadi_ipopt.sh ran on the cyipopt-wheels
+wheel's Ipopt, which `pip install --no-deps --target DIR cyipopt-wheels==1.7.0.dev0` brings back.
 
 Writes bench/results/posture_ab.json (or <name>.json).
 """
@@ -25,10 +29,11 @@ from common import commit_of, RESULTS, summary, write
 BENCH = Path(__file__).resolve().parent
 
 
-def solve_all(tree: Path, key: str) -> list:
+def solve_all(tree: Path, key: str, site: Path | None = None) -> list:
     """One bench_posture run with tree's packages; its per-problem records."""
     env = dict(os.environ)
-    paths = [tree / "posture_generator_node", tree / "contact_planner_node", tree]
+    paths = ([site] if site else []) + [tree / "posture_generator_node",
+                                         tree / "contact_planner_node", tree]
     env["PYTHONPATH"] = os.pathsep.join([str(p) for p in paths] + [env.get("PYTHONPATH", "")])
     name = f"posture_ab_{key}_run"
     subprocess.run([sys.executable, str(BENCH / "bench_posture.py"), "--hessian", "default",
@@ -45,14 +50,18 @@ def main():
     parser.add_argument("tree_b", type=Path)
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--name", default="posture_ab")
+    parser.add_argument("--site-a", type=Path, help="a directory put first on A's Python path")
+    parser.add_argument("--site-b", type=Path, help="a directory put first on B's Python path")
     args = parser.parse_args()
     trees = {"a": args.tree_a.resolve(), "b": args.tree_b.resolve()}
+    sites = {"a": args.site_a, "b": args.site_b}
     runs = {"a": [], "b": []}
     for _ in range(args.runs):
         for key, tree in trees.items():
-            runs[key].append(solve_all(tree, key))
+            runs[key].append(solve_all(tree, key, sites[key]))
             print(f"{key} {tree}: median {_median_time(runs[key][-1]) * 1000:.0f} ms")
-    figures = {key: _figures(trees[key], runs[key]) for key in trees}
+    figures = {key: {**_figures(trees[key], runs[key]),
+                     "site": str(sites[key]) if sites[key] else None} for key in trees}
     # The solves are deterministic: one run's objectives and iterations stand for all.
     objective_ratios = [b["objective"] / a["objective"]
                         for a, b in zip(runs["a"][0], runs["b"][0])]

@@ -232,18 +232,30 @@ class PostureNLP:
         hessian[rows, cols] = values
         rounded = radii > 0.0
         if rounded.any():
-            lin, ang = kin.columns[:3].T, kin.columns[3:].T          # nv x 3
-            def velocity(points, masks):                            # P x nv x 3, dq columns
-                moving = (lin[None] + cross(ang[None], points[:, None, :])) * masks[:, :, None]
-                return np.einsum("plc,lk->pkc", moving, kin.dq_dx)
-            spread = (velocity(core2[rounded], collisions.mask_second[index][rounded])
-                      - velocity(core1[rounded], collisions.mask_first[index][rounded]))
-            along = np.einsum("plc,pc->pl", spread, normals[rounded])
-            gap = np.linalg.norm(core2[rounded] - core1[rounded], axis=1)
-            scale = lam[rounded] / np.maximum(gap, 1e-6)
-            hessian += np.tril(np.einsum("p,plc,pmc->lm", scale, spread, spread)
-                               - np.einsum("p,pl,pm->lm", scale, along, along))
+            hessian += np.tril(self._norm_curvature(
+                lam[rounded], normals[rounded], core1[rounded], core2[rounded],
+                collisions.mask_first[index][rounded], collisions.mask_second[index][rounded]))
         return hessian
+
+    def _norm_curvature(self, lam, normals, core1, core2, masks1, masks2):
+        """sum_p lam_p / |c2 - c1| D^T (I - n n^T) D with D = d(c2 - c1)/dq, the norm's own
+        curvature (nv x nv), batched: one matrix product per step, whatever the pair count."""
+        kin = self.kin
+        lin, ang = kin.columns[:3], kin.columns[3:]                    # 3 x nv each
+
+        def point_jacobians(points, masks):                            # P x 3 x nv, tangent
+            skews = np.zeros((len(points), 3, 3))
+            skews[:, 0, 1], skews[:, 0, 2] = -points[:, 2], points[:, 1]
+            skews[:, 1, 0], skews[:, 1, 2] = points[:, 2], -points[:, 0]
+            skews[:, 2, 0], skews[:, 2, 1] = -points[:, 1], points[:, 0]
+            return (lin[None] - skews @ ang[None]) * masks[:, None, :]
+        spread = (point_jacobians(core2, masks2) - point_jacobians(core1, masks1)) @ kin.dq_dx
+        along = (normals[:, None, :] @ spread)[:, 0]                    # P x nv
+        gap = np.linalg.norm(core2 - core1, axis=1)
+        scale = lam / np.maximum(gap, 1e-6)
+        nv = spread.shape[2]
+        weighted = (spread * scale[:, None, None]).reshape(-1, nv)
+        return weighted.T @ spread.reshape(-1, nv) - (along * scale[:, None]).T @ along
 
     def _integration_curvature(self, x, gradient_x):
         """sum_k (dL/dv_k) d2 v_k / dx_a dx_b for the multi-dof joints (dq_dx depends on dq)."""
