@@ -243,6 +243,9 @@ def canonical_json(value) -> str:
 # --------------------------------------------------------------------------------------------
 # The service
 # --------------------------------------------------------------------------------------------
+INLINE_COMPILE_AFTER = 3   # requests of one inline system before its model is compiled
+
+
 class PostureService:
     """SolvePosture without ROS. One instance per node; `handle` is thread-safe (serialised)."""
 
@@ -335,7 +338,9 @@ class PostureService:
         shape = scan_scenario(scenario, self.library, self.limits, prefix)
         shape.check_posture(scenario, request["contacts"], "contacts")
         system = _with_field_prefix(lambda: System(scenario, self.library), prefix.rstrip("/"))
-        generator = PostureGenerator(system)
+        # Compiled derivatives (core/compiled.py): a scenario file's model at once, an inline
+        # system's once it comes back, so that one-off systems do not each start a compile.
+        generator = PostureGenerator(system, compile_after=INLINE_COMPILE_AFTER if prefix else 1)
         self._generators[key] = (generator, shape)
         while len(self._generators) > self.cache_size:
             self._generators.popitem(last=False)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from posture_generator.core import ModelLibrary, PostureGenerator, System
+from posture_generator.core import compiled as compiled_module
 from posture_generator.core.compiled import CompiledModels, ModelView, model_spec, spec_key
 from posture_generator.core.constraints import PairDistances
 from posture_generator.core.kinematics import Kinematics
@@ -284,16 +285,19 @@ TINY_BOX = """<robot name="box"><link name="box"><inertial><mass value="0.3"/>
 
 def tiny_scenario(box_mass="0.3"):
     return {"name": "tiny",
-            "entities": {"robot": {"kind": "fixed_robot", "model": {"urdf": TINY_ROBOT}},
+            "entities": {"robot": {"kind": "fixed_robot", "model": {"urdf": TINY_ROBOT},
+                                   "base": {"position": [0.0, 0.0, 0.0], "quaternion": [0.0, 0.0, 0.0, 1.0]}},
                          "box": {"kind": "object", "model": {"urdf": TINY_BOX.replace("0.3", box_mass)},
-                                 "base": {"position": [0.0, 0.0, 1.0]}}},
+                                 "base": {"position": [0.0, 0.0, 1.0], "quaternion": [0.0, 0.0, 0.0, 1.0]}}},
             "surfaces": {"tip": {"entity": "robot", "link": "tip", "half_extents": [0.02, 0.02],
-                                 "placement": {"position": [0.0, 0.0, 0.4]}},
+                                 "placement": {"position": [0.0, 0.0, 0.4], "quaternion": [0.0, 0.0, 0.0, 1.0]},
+                                 "mu": 0.8},
                          "bottom": {"entity": "box", "link": "box", "half_extents": [0.05, 0.05],
+                                    "mu": 0.8,
                                     "placement": {"position": [0.0, 0.0, -0.05],
                                                   "quaternion": [1.0, 0.0, 0.0, 0.0]}}},
             "contacts": {"C1": {"surfaces": ["tip", "bottom"]}},
-            "goal": {"object": "box", "position": [0.3, 0.0, 0.9]}}
+            "goal": {"object": "box", "position": [0.3, 0.0, 0.9], "tolerance": 0.05}}
 
 
 def test_the_key_follows_the_model_content():
@@ -344,3 +348,25 @@ def test_without_a_compiler_the_message_says_so(tmp_path, monkeypatch):
     result = generator.solve({"contacts": ["C1"]})
     assert result["status"] == "solved"
     assert "no C compiler" in result["solver"]["derivatives"]
+
+
+def test_the_service_compiles_a_scenario_at_once_and_an_inline_system_when_it_comes_back(
+        monkeypatch, tmp_path):
+    import json
+
+    from posture_generator import service_core
+    asked = []
+
+    class Recording(CompiledModels):
+        def request(self, spec, key, name=""):
+            asked.append(name)
+            return None
+    monkeypatch.setattr(compiled_module, "_SHARED", Recording(tmp_path))
+    service = service_core.PostureService([CONFIG], [CONFIG / "scenarios"])
+    inline = {"system": tiny_scenario(), "contacts": ["C1"]}
+    for count in range(1, service_core.INLINE_COMPILE_AFTER + 1):
+        success, code, message, _ = service.handle(json.dumps(inline))
+        assert success, message
+        assert asked == ([] if count < service_core.INLINE_COMPILE_AFTER else ["tiny"])
+    service.handle(json.dumps({"scenario": "seed_s1_one_platform", "contacts": ["C1"]}))
+    assert asked == ["tiny", "seed_s1_one_platform"]

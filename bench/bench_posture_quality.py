@@ -1,0 +1,110 @@
+"""How close the default solve gets to the best posture known, problem by problem.
+
+For each of bench_posture.py's 133 problems: the objective of the default solve, and a reference
+objective, the best verified one among several long solves with the exact Hessian in both
+phases (budgets 3000 iterations, tolerance 1e-9) from several starts: the problem's own initial
+guess and `--starts` random guesses within the joint limits (the problem's fixed contact
+locations kept, so every start solves the same NLP). The default's result counts among the
+candidates: the reference is the best posture known. Reports the ratio default / reference per
+problem, the share within 1.05, and the same for the classes that matter in a plan: one
+contact (one arm holds the object: every posture of a plan but the last has the goal out of
+reach), one platform (s1) and two platforms (s2, s3).
+
+    python bench/bench_posture_quality.py [--starts 3] [--random 40]
+
+Writes bench/results/posture_quality.json.
+"""
+import argparse
+import copy
+import sys
+
+import numpy as np
+
+from common import CONFIG, summary, write
+from bench_posture import PLANS, RANDOM_SETS, generator_of, random_guess, run_one, warm_start
+from posture_generator.core import ModelLibrary
+
+LONG = {"hessian": "exact", "max_iterations": 3000, "optimization_iterations": 3000,
+        "tolerance": 1e-9, "time_limit_s": 120.0}
+
+
+def problems(library, random_count, seed):
+    """(scenario, contacts, start, request) of bench_posture's problems, in its order."""
+    out = []
+    for scenario, plan in PLANS.items():
+        generator = generator_of(library, scenario)
+        previous = None
+        for contacts in plan:
+            request = {"contacts": contacts, **(warm_start(previous, contacts) if previous else {})}
+            result = generator.solve(copy.deepcopy(request))
+            out.append((scenario, contacts, "plan", request))
+            previous = result if result["status"] == "solved" else previous
+    rng = np.random.default_rng(seed)
+    generator = generator_of(library, "seed_s1_one_platform")
+    for contacts in RANDOM_SETS:
+        for _ in range(random_count):
+            out.append(("seed_s1_one_platform", contacts, "random",
+                        {"contacts": contacts, "initial_guess": random_guess(generator.system, rng)}))
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=3, help="random starts per reference")
+    parser.add_argument("--random", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--name", default="posture_quality")
+    args = parser.parse_args()
+    library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
+    generators = {}
+    rng = np.random.default_rng(args.seed + 1000)
+    records = []
+    for scenario, contacts, start, request in problems(library, args.random, args.seed):
+        generator = generators.get(scenario) or generators.setdefault(
+            scenario, generator_of(library, scenario))
+        default, default_time, default_ok = run_one(generator, copy.deepcopy(request))
+        candidates = [default["objective"]["total"]] if default_ok else []
+        starts = [request.get("initial_guess")] + [random_guess(generator.system, rng)
+                                                   for _ in range(args.starts)]
+        long_runs = []
+        for guess in starts:
+            long_request = {**copy.deepcopy(request), "options": dict(LONG)}
+            if guess is not None:
+                long_request["initial_guess"] = {**long_request.get("initial_guess", {}),
+                                                 **copy.deepcopy(guess)}
+            result, elapsed, verified = run_one(generator, long_request)
+            long_runs.append({"verified": verified, "objective": result["objective"]["total"],
+                              "iterations": result["solver"]["iterations"], "time_s": elapsed})
+            if verified:
+                candidates.append(result["objective"]["total"])
+        reference = min(candidates) if candidates else None
+        ratio = (default["objective"]["total"] / reference) if default_ok and reference else None
+        records.append({"scenario": scenario, "contacts": contacts, "start": start,
+                        "default_verified": default_ok, "default_objective": default["objective"]["total"],
+                        "default_time_s": default_time, "reference_objective": reference,
+                        "ratio": ratio, "long_runs": long_runs})
+        print(f"{scenario:24s} {str(contacts):14s} {start:6s} default "
+              f"{default['objective']['total']:10.4g} reference {reference if reference else float('nan'):10.4g} "
+              f"ratio {ratio if ratio else float('nan'):6.3f}", flush=True)
+    write(args.name, {"command": " ".join(["python bench/bench_posture_quality.py"] + sys.argv[1:]),
+                      "long_options": LONG, "figures": figures(records), "records": records})
+
+
+def figures(records):
+    def group(predicate):
+        chosen = [r for r in records if predicate(r)]
+        ratios = [r["ratio"] for r in chosen if r["ratio"] is not None]
+        return {"problems": len(chosen), "default_verified": sum(r["default_verified"] for r in chosen),
+                "within_1_05": sum(x <= 1.05 for x in ratios),
+                "share_within_1_05": sum(x <= 1.05 for x in ratios) / max(len(chosen), 1),
+                "ratio": summary(ratios)}
+    return {"all": group(lambda r: True),
+            "one_contact": group(lambda r: len(r["contacts"]) == 1),
+            "one_platform": group(lambda r: r["scenario"] == "seed_s1_one_platform"),
+            "one_platform_one_contact": group(lambda r: r["scenario"] == "seed_s1_one_platform"
+                                              and len(r["contacts"]) == 1),
+            "two_platforms": group(lambda r: r["scenario"] != "seed_s1_one_platform")}
+
+
+if __name__ == "__main__":
+    main()
