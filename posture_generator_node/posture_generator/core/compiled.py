@@ -17,6 +17,7 @@ Python callbacks are all there is, and `status` says why.
 """
 import ctypes
 import hashlib
+import importlib.metadata
 import importlib.util
 import inspect
 import json
@@ -79,13 +80,13 @@ def _surface_spec(surface):
 
 
 def spec_key(spec: dict) -> str:
-    import casadi
     digest = hashlib.sha256()
     digest.update(json.dumps(spec, sort_keys=True).encode())
     # what writes the functions: symbolic.py and the build below (not the loading code)
     digest.update((Path(__file__).parent / "symbolic.py").read_bytes())
     digest.update(inspect.getsource(build).encode())
-    digest.update(casadi.__version__.encode())
+    # (the installed version without importing CasADi, which takes ~0.4 s: solves never need it)
+    digest.update(importlib.metadata.version("casadi").encode())
     digest.update(" ".join(COMPILE_FLAGS).encode())
     return digest.hexdigest()[:24]
 

@@ -11,7 +11,7 @@ import pinocchio as pin
 from .compiled_parts import CompiledParts
 from .constraints import (INF, CollisionMargins, ContactPose, FrictionCones, Layout, PatchInside,
                           StaticTorques)
-from .curvature import Curvature, cross
+from .curvature import Curvature
 from .kinematics import Kinematics
 
 FEASIBILITY_TOLERANCE = 1e-5  # largest accepted violation of any constraint (m, rad, N, N m)
@@ -218,7 +218,7 @@ class PostureNLP:
         approximation of constraints.CollisionMargins.add_hessian: the distance as
         |c2 - c1| - r1 - r2 between core points fixed on their bodies. The fixed points' own
         curvature is compiled (body_points_hessian), the norm's is J^T (I - n n^T) J / |c2 - c1|."""
-        kin, nv = self.kin, self.layout.nv
+        nv = self.layout.nv
         hessian = np.zeros((nv, nv))
         near = self.collisions.near_cores(multipliers) if self.collisions.size else None
         if near is None:

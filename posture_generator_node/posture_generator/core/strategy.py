@@ -10,16 +10,22 @@ PostureNLPs (nlp.py) until it has a verdict:
    constraint violation stalls (stall_iterations). Starts: the request's guess, then (restarts
    = 1) the scenario's initial guess. A whole budget without a valid point is "infeasible".
 2. Objective phase (`solve`): the full objective (goal distance, torques, regularisation) from
-   the feasible point, recentred (q_ref := q); the best feasible iterate Ipopt passes is kept
+   the feasible point, recentred (q_ref := q), with Newton steps on the exact Hessian (the
+   compiled model's, or the Python one), adaptive barrier updates, warm-started from phase 1's
+   multipliers (WARM_START), until Ipopt's convergence test holds: a local optimum.
+   optimization_iterations (300) is a safety net. The best feasible iterate Ipopt passes is kept
    (keep_best), so a run that stops early still returns a valid, improved posture; when it finds
    none, phase 1's posture is reported with the full objective (`_reevaluate`).
 3. Collision rounds (`_solve_phase`, in both phases): only pairs within ACTIVATION_DISTANCE of
    their margin are constraints; after a run, pairs that came closer than the margin are added
    (with the newly near ones) and Ipopt runs again from that point, MAX_COLLISION_ROUNDS at most.
-   In the objective phase a round that fails from its colliding point restarts once from the
-   phase's (valid) start with the enlarged pair set.
-4. Stop rules: Ipopt's tol / acceptable_* options (`_run_ipopt`), the iteration budgets, and
-   the wall-clock deadline of options.time_limit_s, checked every iteration.
+   In the objective phase such a round has COLLIDING_ROUND_BUDGET iterations, and when it
+   ends without a valid point the phase restarts once from its (valid) start with the enlarged
+   pair set and the whole budget.
+4. Stop rules: Ipopt's tol (options.tolerance), the quasi-Newton phase's loose acceptable_*
+   rules (QUASI_NEWTON), the iteration budgets, and the wall-clock deadline of
+   options.time_limit_s, checked every iteration. options.hessian, when a request sets it,
+   replaces the per-phase choice (PHASE_HESSIANS) for both phases (phase_options).
 """
 import time
 
@@ -132,7 +138,10 @@ class SolveStrategy:
                 if outcome.nlp is None:  # out of time before the first run: report the start
                     outcome.nlp, outcome.x, outcome.active = nlp, x, active
                 break
-            x, info = self._run_ipopt(nlp, x, problem.max_iterations, problem.options, remaining,
+            budget = problem.max_iterations
+            if keep_best and round_index > 0 and not restarted:
+                budget = min(budget, COLLIDING_ROUND_BUDGET)
+            x, info = self._run_ipopt(nlp, x, budget, problem.options, remaining,
                                       "feasibility" if first_feasible else "objective",
                                       duals if round_index == 0 else None)
             outcome.iterations += nlp.iterations
@@ -247,6 +256,11 @@ NEWTON = {"hessian_approximation": "exact", "mu_strategy": "adaptive"}
 # The objective phase's first run starts from phase 1's multipliers (Ipopt's warm start): 5 %
 # fewer objective-phase iterations over bench_posture's problems, objectives unchanged.
 WARM_START = True
+# An objective-phase round that starts from a colliding optimum (pairs added) gets this many
+# iterations before the restart from the phase's valid start: Newton steps from there either
+# clear the new pairs within tens of iterations or not at all (s2's {C3} took the whole 300
+# budget without a valid point, then 52 from the start).
+COLLIDING_ROUND_BUDGET = 60
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6}
 PHASE_HESSIANS = {"feasibility": "limited-memory", "objective": "exact"}
