@@ -289,15 +289,16 @@ def test_stick_too_heavy_is_not_solved():
 
 
 def test_time_limit():
-    """0.05 s is about ten Ipopt iterations: not enough for s1's two-arm posture.
+    """0.01 s is a few Ipopt iterations: not enough for s1's two-arm posture (about 25
+    iterations with the compiled derivatives).
 
     The generator reports a point that is feasible when the deadline strikes as "solved" (not
-    optimal); whether ten iterations reach one depends on the machine's speed, so that outcome is
-    accepted only if the posture really verifies.
+    optimal); whether a few iterations reach one depends on the machine's speed, so that outcome
+    is accepted only if the posture really verifies.
     """
     started = time.perf_counter()
     result = generator(S1).solve({"scenario": S1, "contacts": ["C1", "C2"],
-                                  "options": {"time_limit_s": 0.05}})
+                                  "options": {"time_limit_s": 0.01}})
     elapsed = time.perf_counter() - started
     assert result["solver"]["time_s"] < 1.0
     assert elapsed < 1.5
