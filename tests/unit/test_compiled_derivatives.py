@@ -337,6 +337,8 @@ def test_a_failed_compile_leaves_the_python_callbacks_with_a_reason(tmp_path, mo
     result = generator.solve({"contacts": ["C1"]})
     assert result["status"] == "solved"
     assert result["solver"]["derivatives"].startswith("python (the compile failed")
+    assert "/bin/false exited with 1" in result["solver"]["derivatives"]
+    assert not any(p.is_dir() for p in tmp_path.iterdir()), "a half-built model was left"
 
 
 def test_without_a_compiler_the_message_says_so(tmp_path, monkeypatch):

@@ -170,8 +170,11 @@ def build(spec: dict, directory: Path, cc: str) -> dict:
     for function in functions:
         generator.add(function)
     source = Path(generator.generate(str(directory) + os.sep))
-    subprocess.run([cc, *COMPILE_FLAGS, str(source), "-o", str(directory / "rows.so"), "-lm"],
-                   check=True, capture_output=True, text=True)
+    compiled = subprocess.run([cc, *COMPILE_FLAGS, str(source), "-o", str(directory / "rows.so"),
+                               "-lm"], capture_output=True, text=True)
+    if compiled.returncode != 0:
+        message = (compiled.stderr or compiled.stdout).strip().splitlines()[-3:]
+        raise RuntimeError(f"{cc} exited with {compiled.returncode}: " + " | ".join(message))
     (directory / "rows.json").write_text(json.dumps(listing))
     source.unlink()
     return listing
@@ -272,6 +275,7 @@ class CompiledModels:
         self._builds: dict[str, subprocess.Popen] = {}
         self._failed: dict[str, str] = {}
         self._queue: list[tuple[str, dict]] = []
+        self._logs: dict = {}
         self.cc = compiler()
         self.status = self._availability()
 
@@ -290,10 +294,10 @@ class CompiledModels:
         if self.status != "ready":
             return None
         with self._lock:
+            self._advance()   # reap a finished build first: its outcome decides below
             model = self._loaded.get(key) or self._load(key)
             if model is not None or key in self._failed:
                 return model
-            self._advance()
             if key not in self._builds and all(k != key for k, _ in self._queue):
                 self._queue.append((key, spec))
                 _log.info("compiling the derivatives of model %s in the background (key %s); "
@@ -328,6 +332,11 @@ class CompiledModels:
         os.utime(directory)   # most recently used, for the cache's eviction
         return model
 
+    def _log_file(self, key):
+        """The build's error output: a file, which a long compiler message cannot fill up."""
+        self._logs[key] = open(self.cache_dir / f"{key}.log", "w")
+        return self._logs[key]
+
     def _advance(self):
         """Reap a finished build, start the next queued one."""
         for key, process in list(self._builds.items()):
@@ -335,10 +344,14 @@ class CompiledModels:
             if code is None:
                 continue
             del self._builds[key]
+            self._logs.pop(key).close()
+            log = self.cache_dir / f"{key}.log"
             if code != 0 and not (self.cache_dir / key / "rows.json").is_file():
-                error = process.stderr.read() if process.stderr else ""
-                self._failed[key] = error.strip().splitlines()[-1] if error.strip() else f"exit {code}"
-                _log.warning("compiling model %s failed: %s", key, self._failed[key])
+                error = log.read_text(errors="replace").strip() if log.is_file() else ""
+                self._failed[key] = error.splitlines()[-1] if error else f"exit {code}"
+                _log.warning("compiling model %s failed: %s (%s)", key, self._failed[key], log)
+            else:
+                log.unlink(missing_ok=True)
         if self._builds or not self._queue:
             return
         key, spec = self._queue.pop(0)
@@ -347,12 +360,14 @@ class CompiledModels:
                                                 delete=False)
         with spec_file:
             json.dump(spec, spec_file)
+        # at a lower priority than the solves (`nice`: a preexec_fn is unsafe in a process with
+        # threads, as a ROS node is)
+        nice = [shutil.which("nice"), "-n", "5"] if shutil.which("nice") else []
         self._builds[key] = subprocess.Popen(
-            [sys.executable, "-m", "posture_generator.core.build_models", "build", spec_file.name,
-             str(self.cache_dir / key), self.cc],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
-            preexec_fn=lambda: os.nice(5))
+            nice + [sys.executable, "-m", "posture_generator.core.build_models", "build",
+                    spec_file.name, str(self.cache_dir / key), self.cc],
+            stdout=subprocess.DEVNULL, stderr=self._log_file(key), text=True,
+            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
 
 
 def build_into_cache(spec_path: str, target: str, cc: str) -> int:
