@@ -40,9 +40,11 @@ _log = logging.getLogger(__name__)
 FORMAT = 1
 CACHE_ENV = "CONTACT_PLANNING_COMPILED_CACHE"
 COMPILER_ENV = "CC"
-# -O1: the compiler takes half the time of -O2 on these long straight-line functions, and the
-# code runs as fast (measured on the seed scenarios).
-COMPILE_FLAGS = ["-O1", "-fPIC", "-shared", "-fno-math-errno"]
+# -O0: the compiler takes 3 s for the seed scenario s1's model instead of 15 s (-O1) or 33 s
+# (-O2), and the code is at most 2x slower (contact rows and Jacobian 10.5 against 5.4 us, their
+# Hessian 17 against 13 us): about 20 us more per Ipopt iteration, 1 % of one. A new model is
+# ready in seconds, and setup.sh's step 6 takes a fifth of the time.
+COMPILE_FLAGS = ["-O0", "-fPIC", "-shared", "-fno-math-errno"]
 MAX_CACHED_MODELS = 64
 
 
