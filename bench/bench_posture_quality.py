@@ -11,12 +11,19 @@ contact (one arm holds the object: every posture of a plan but the last has the 
 reach), one platform (s1) and two platforms (s2, s3).
 
     python bench/bench_posture_quality.py [--starts 3] [--random 40]
+    python bench/bench_posture_quality.py --reuse-references bench/results/posture_quality.json
+
+--reuse-references takes the long solves of an earlier run (the same problems: they depend on
+the problems and the long options only) and solves only the defaults again, to score a change
+of the default strategy in a minute instead of a quarter of an hour.
 
 Writes bench/results/posture_quality.json.
 """
 import argparse
 import copy
+import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -54,12 +61,17 @@ def main():
     parser.add_argument("--random", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--name", default="posture_quality")
+    parser.add_argument("--reuse-references", type=Path,
+                        help="an earlier result file whose long solves are reused")
     args = parser.parse_args()
+    earlier = (json.loads(args.reuse_references.read_text())["records"]
+               if args.reuse_references else None)
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
     generators = {}
     rng = np.random.default_rng(args.seed + 1000)
     records = []
-    for scenario, contacts, start, request in problems(library, args.random, args.seed):
+    for index, (scenario, contacts, start, request) in enumerate(
+            problems(library, args.random, args.seed)):
         generator = generators.get(scenario) or generators.setdefault(
             scenario, generator_of(library, scenario))
         default, default_time, default_ok = run_one(generator, copy.deepcopy(request))
@@ -67,6 +79,11 @@ def main():
         starts = [request.get("initial_guess")] + [random_guess(generator.system, rng)
                                                    for _ in range(args.starts)]
         long_runs = []
+        if earlier is not None:
+            assert earlier[index]["contacts"] == contacts and earlier[index]["start"] == start
+            long_runs = earlier[index]["long_runs"]
+            candidates += [run["objective"] for run in long_runs if run["verified"]]
+            starts = []
         for guess in starts:
             long_request = {**copy.deepcopy(request), "options": dict(LONG)}
             if guess is not None:
@@ -87,6 +104,7 @@ def main():
               f"{default['objective']['total']:10.4g} reference {reference if reference else float('nan'):10.4g} "
               f"ratio {ratio if ratio else float('nan'):6.3f}", flush=True)
     write(args.name, {"command": " ".join(["python bench/bench_posture_quality.py"] + sys.argv[1:]),
+                      "references_from": str(args.reuse_references) if earlier else None,
                       "long_options": LONG, "figures": figures(records), "records": records})
 
 

@@ -20,8 +20,8 @@ PostureNLPs (nlp.py) until it has a verdict:
    their margin are constraints; after a run, pairs that came closer than the margin are added
    (with the newly near ones) and Ipopt runs again from that point, MAX_COLLISION_ROUNDS at most.
    In the objective phase such a round has COLLIDING_ROUND_BUDGET iterations, and when it
-   ends without a valid point the phase restarts once from its (valid) start with the enlarged
-   pair set and the whole budget.
+   ends without a valid point or without converging, the phase restarts once from its (valid)
+   start with the enlarged pair set and the whole budget.
 4. Stop rules: Ipopt's tol (options.tolerance), the quasi-Newton phase's loose acceptable_*
    rules (QUASI_NEWTON), the iteration budgets, and the wall-clock deadline of
    options.time_limit_s, checked every iteration. options.hessian, when a request sets it,
@@ -159,7 +159,8 @@ class SolveStrategy:
                 outcome.status = "iteration_limit"   # no progress towards feasibility
             if outcome.status == "solved" and not feasible:
                 outcome.status = "infeasible"
-            if not feasible and keep_best and round_index > 0 and not restarted:
+            capped_out = budget < problem.max_iterations and info["status"] in IPOPT_ITERATIONS
+            if (not feasible or capped_out) and keep_best and round_index > 0 and not restarted:
                 # The objective phase began at a valid posture: when a round with the pairs
                 # that came close fails from that round's (colliding) point, go back to the
                 # phase's start, which satisfies them all, and optimise with them from there.
@@ -258,8 +259,9 @@ NEWTON = {"hessian_approximation": "exact", "mu_strategy": "adaptive"}
 WARM_START = True
 # An objective-phase round that starts from a colliding optimum (pairs added) gets this many
 # iterations before the restart from the phase's valid start: Newton steps from there either
-# clear the new pairs within tens of iterations or not at all (s2's {C3} took the whole 300
-# budget without a valid point, then 52 from the start).
+# clear the new pairs and converge within tens of iterations or not at all (s2's {C3} took the
+# whole 300 budget without a valid point, then 52 from the start). A capped round that runs
+# out restarts too, even with a valid point: that point is not an optimum.
 COLLIDING_ROUND_BUDGET = 60
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6}
