@@ -682,6 +682,23 @@ def test_a_child_refused_without_proof_is_retried_before_no_plan(strategy, statu
 
 
 @pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_a_plan_through_retried_children_keeps_its_whole_path(strategy):
+    """Every posture after the root refused at first: the retried children are stored under
+    parents the search had already released, and the plan must still lead back to the root
+    (the best partial node, which alone stays pinned, is the root here)."""
+    table = {("C1",): (0.1, 0.0), ("C1", "C2"): (3.0, 0.0), ("C2",): (0.0, 0.0)}
+    problem = make_problem(arm_contacts(2), ["C1"], ["C2"], strategy)
+    solver = Stubborn(table, hard=[("C1", "C2"), ("C2",)])
+    events = []
+    out = plan(problem, solver, events.append)
+    assert out["status"] == "goal_reached", out["message"]
+    assert seq(out) == [("C1",), ("C1", "C2"), ("C2",)]
+    assert [e["contacts"] for e in retries(events)] == [["C1", "C2"], ["C2"]]
+    check_plan_shape(out, problem, solver)
+    check_events(events, out, problem)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
 def test_no_plan_only_after_every_unproven_refusal_failed_its_retry(strategy):
     problem = make_problem(arm_contacts(4), ["C1"], ["C4"], strategy)
     solver = Stubborn(S2, never=[("C2", "C3")])

@@ -82,10 +82,12 @@ def search_greedy(run: SearchRun, root: Node) -> None:
 
 def _revive(run: SearchRun, visited: set) -> list:
     """Levels of the refused children that feasible retries bring back (empty: none)."""
-    revived = run.retry_refused(lambda parent, child: child in visited)
     by_parent: dict = {}
-    for parent, ev in revived:
+
+    def accept(parent, ev):
         by_parent.setdefault(parent.id, (parent, []))[1].append(run.add_node(ev, parent))
+
+    run.retry_refused(lambda parent, child: child in visited, accept)
     goals = sorted((n for _, nodes in by_parent.values() for n in nodes if run.is_goal(n)),
                    key=_order)
     if goals:

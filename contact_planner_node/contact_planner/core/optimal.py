@@ -69,9 +69,6 @@ def search_optimal(run: SearchRun, root: Node) -> None:
                 if ev.feasible:
                     push(node, ev)
             store.release(node)
-        revived = run.retry_refused(lambda parent, p: cannot_improve(p, parent.cost))
-        if not revived:
+        if not run.retry_refused(lambda parent, p: cannot_improve(p, parent.cost), push):
             break
-        for parent, ev in revived:
-            push(parent, ev)
     run.no_plan(f"the frontier is empty ({len(closed)} postures expanded)")

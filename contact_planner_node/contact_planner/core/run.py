@@ -272,11 +272,13 @@ class SearchRun:
                 self.not_retried += 1
         return evaluated
 
-    def retry_refused(self, skip: Callable[[Node, Posture], bool]) -> list:
+    def retry_refused(self, skip: Callable[[Node, Posture], bool],
+                      accept: Callable[[Node, "Evaluated"], None]) -> int:
         """Solve again, in one batch and with problem.retry_options (a larger budget, more
         starts), every child refused without a proof that the strategy still wants (``skip``
-        says which it does not). Returns [(parent, Evaluated)] of those now feasible; each
-        child is retried once."""
+        says which it does not), and hand each one now feasible to ``accept(parent, ev)``,
+        which stores it (while its parent is still held). Each child is retried once. Returns
+        how many were accepted."""
         waiting, self.refused = self.refused, []
         wanted = [r for r in waiting if not skip(r.parent, r.adjacent.child)]
         try:
@@ -300,19 +302,19 @@ class SearchRun:
             t = self.elapsed()
             results = self._solve(requests)
             batch_time = self.elapsed() - t
-            revived = []
+            revived = 0
             for r, result in zip(wanted, results):
                 ev = self._evaluate(r.adjacent, result, r.parent, batch_time, retry=True)
                 if ev.feasible:
-                    revived.append((r.parent, ev))
+                    accept(r.parent, ev)
+                    revived += 1
                 else:
                     self.failed_retries += 1
             self.stats["retried"] += len(wanted)
-            self.stats["retried_solved"] += len(revived)
+            self.stats["retried_solved"] += revived
             return revived
         finally:
-            # the strategy adds the revived children (which keep their parents) before this
-            # list is dropped; holds of the others end here
+            # a stored child keeps its parent now; the holds end here
             for r in waiting:
                 self.store.unhold(r.parent)
 
