@@ -19,7 +19,7 @@ import numpy as np
 
 from ..core import errors
 from ..core.errors import RequestError
-from .options import MotionOptions
+from .options import MotionOptions, now
 from . import profile
 from .path import REPAIR_CLEARANCE, WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
 from .projection import Projector
@@ -68,7 +68,7 @@ class MotionPlanner:
         return motion
 
     def _plan(self, start, goal, options, margin, started) -> dict:
-        deadline = started + options.time_limit_s
+        deadline = now() + options.time_limit_s   # CPU time of this thread (options.now)
         margin = float(options.collision_margin if options.collision_margin is not None else
                        (self.system.margin if margin is None else margin))
         transition = self._transition(start, goal)
@@ -87,7 +87,7 @@ class MotionPlanner:
         if options.sampling:
             methods.append(("sampling", lambda: self._sampling(builder, ends, goal, deadline)))
         for name, run in methods:
-            if time.perf_counter() >= deadline:
+            if now() >= deadline:
                 attempts.append({"method": name, "message": "the motion's time budget ran out"})
                 break
             try:

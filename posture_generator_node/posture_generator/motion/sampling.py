@@ -24,6 +24,7 @@ import pinocchio as pin
 from . import profile
 from .carry import Carried
 from .frames import Frames
+from .options import now
 from .path import WAYPOINT_SLACK, Rules, SegmentFailed
 
 POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
@@ -120,7 +121,7 @@ class ManifoldSampler:
         _quiet_and_seeded()
         failures = []
         for attempt in range(ATTEMPTS):
-            remaining = deadline - time.perf_counter()
+            remaining = deadline - now()
             if remaining <= 0.05:
                 break
             try:
@@ -181,9 +182,9 @@ class ManifoldSampler:
                 state.copy(values)
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
-        t0 = time.perf_counter()
+        t0, search_end = time.perf_counter(), now() + budget * SEARCH_SHARE
         with profile.part("OMPL search"):
-            solved = setup.solve(budget * SEARCH_SHARE)
+            solved = setup.solve(ob.PlannerTerminationCondition(lambda: now() > search_end))
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
@@ -193,9 +194,9 @@ class ManifoldSampler:
         # overran its limit by seconds here: each round checks many edges), while it helps
         simplifier = setup.getPathSimplifier()
         profile.set_stage(f"sampling {attempt + 1}: shortcut")
-        stop = min(deadline - 0.3, time.perf_counter() + SHORTCUT_SHARE * budget)
+        stop = min(deadline - 0.3, now() + SHORTCUT_SHARE * budget)
         for _ in range(SHORTCUT_ROUNDS):
-            if time.perf_counter() > stop or path.getStateCount() <= 2:
+            if now() > stop or path.getStateCount() <= 2:
                 break
             with profile.part("OMPL shortcut"):
                 shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
@@ -298,7 +299,7 @@ class _Validity:
 
     def _valid(self, state) -> bool:
         self.calls += 1
-        if time.perf_counter() > self.builder.deadline:
+        if now() > self.builder.deadline:
             return False
         x = [state[k] for k in range(self.coordinates.n)]
         q = self.coordinates.to_q(x)
