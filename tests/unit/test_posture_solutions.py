@@ -340,3 +340,41 @@ def test_time_limit_too_short_for_any_iterate():
                                   "options": {"time_limit_s": 0.002}})
     assert result["status"] == "time_limit"
     assert result["solver"]["iterations"] < 10
+
+
+CRASHED_ONCE = r"""
+import json, sys
+from posture_generator.core import ModelLibrary, PostureGenerator, System
+config = sys.argv[1]
+library = ModelLibrary([config], [config + "/scenarios"])
+generator = PostureGenerator(System(library.load_scenario("table_pickup"), library))
+assert generator.compiled_model(wait=True) is not None, generator.derivatives()
+root = generator.solve({"contacts": ["C0"],
+                        "fixed_locations": {"C0": {"x": -0.25, "y": 0.0, "theta": -1.5707963}}})
+guess = {name: {"joints": e["joints"], "base": e["base"]} for name, e in root["entities"].items()}
+child = generator.solve({"contacts": ["C0", "C2"], "initial_guess": guess,
+                         "fixed_locations": {"C0": {"x": -0.25, "y": 0.0, "theta": -1.5707963}},
+                         "options": {"restarts": 0}})
+print(json.dumps({"status": child["status"], "derivatives": child["solver"]["derivatives"]}))
+"""
+
+
+def test_a_request_that_once_crashed_ipopt_gets_a_verdict():
+    """table_pickup's {C0, C2} (the right arm cannot reach the stick on the table), warm-started
+    from the root: its equality rows are rank-deficient at the start, the first step needs an
+    inertia correction, and Ipopt's SR1 update then restored a backup it had never stored (a
+    segmentation fault in LimMemQuasiNewtonUpdater::ShiftMultiVector). Run in a child process,
+    so that a crash fails this test instead of the suite."""
+    import json as json_module
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "posture_generator_node"), str(REPO),
+                                         env.get("PYTHONPATH", "")])
+    done = subprocess.run([sys.executable, "-c", CRASHED_ONCE, str(CONFIG)], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    outcome = json_module.loads(done.stdout.strip().splitlines()[-1])
+    assert outcome["derivatives"] == "compiled"
+    assert outcome["status"] in ("not_found", "infeasible"), outcome

@@ -246,7 +246,11 @@ class SolveStrategy:
                                   cl=nlp.cl, cu=nlp.cu)
         problem.add_option("print_level", int(options.get("print_level", 0)))
         problem.add_option("sb", "yes")
-        for name, value in phase_options(phase, options).items():
+        ipopt_options = phase_options(phase, options)
+        if ipopt_options.get("limited_memory_update_type") == "sr1" and \
+                equalities_rank_deficient(nlp, x0):
+            ipopt_options["limited_memory_update_type"] = "bfgs"   # see SR1_NEEDS_FULL_RANK
+        for name, value in ipopt_options.items():
             problem.add_option(name, value)
         problem.add_option("max_iter", int(max_iterations))
         # Our intermediate callback enforces the limit on this thread's CPU time; Ipopt's own
@@ -293,6 +297,34 @@ if cyipopt.IPOPT_VERSION >= (3, 14):
     # Solve the low-rank update as one extended augmented system rather than by Sherman-Morrison,
     # one linear solve per stored pair: 1.4x faster s2 plans.
     QUASI_NEWTON["limited_memory_aug_solver"] = "extended"
+# SR1_NEEDS_FULL_RANK: Ipopt's SR1 update undoes its previous update when the step needed an
+# inertia correction (info_regu_x > 0), and restores a backup that the first update of a run has
+# not stored yet (IpLimMemQuasiNewtonUpdater.cpp, 3.14.19 as in master): the history count is
+# whatever the allocator left there, typically the previous run's full count, and the process
+# crashed in ShiftMultiVector (table_pickup's {C0, C2} from its root, with 16 independent of 18
+# equality rows). The first step's matrix has the right inertia unless the equality rows'
+# Jacobian is rank-deficient (B0 is a positive multiple of the identity, inequality rows have
+# their slacks), so such starts run BFGS, which stores its backup before it restores one.
+# Later SR1 updates restore a backup stored by an earlier one, which is sound.
+RANK_TOLERANCE = 1e-7   # smallest singular value / largest, of the equality rows' Jacobian
+
+
+def equalities_rank_deficient(nlp, x0) -> bool:
+    """Whether the equality rows' Jacobian at x0, over the free variables, lacks full row rank
+    (numerically: RANK_TOLERANCE)."""
+    equal = nlp.cl == nlp.cu
+    if not equal.any():
+        return False
+    rows, cols = nlp.jacobianstructure()
+    jacobian = np.zeros((nlp.m, nlp.n))
+    jacobian[rows, cols] = nlp.jacobian(np.clip(x0, nlp.lb, nlp.ub))
+    block = jacobian[np.ix_(equal, nlp.lb < nlp.ub)]
+    if block.shape[0] > block.shape[1]:
+        return True
+    singular = np.linalg.svd(block, compute_uv=False)
+    return singular[-1] <= RANK_TOLERANCE * max(singular[0], 1e-300)
+
+
 # Newton steps on the exact Hessian converge: Ipopt's own stop rules (tol, and its defaults for
 # "acceptable") end the objective phase at a local optimum. Adaptive barrier updates: the phase
 # starts at a feasible point, where the monotone rule spends tens of iterations lowering mu.
