@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .constraints import CONE_SMOOTHING   # in the spec: the generated cone rows use it
+
 _log = logging.getLogger(__name__)
 
 # Bump when the generated functions change meaning (the key also hashes symbolic.py and this file).
@@ -73,7 +75,7 @@ def model_spec(system) -> dict:
                          "a": _surface_spec(contact.a), "b": _surface_spec(contact.b)})
     return {"format": FORMAT, "model": system.model.saveToString(),
             "free_joints": [e.root_joint_id for e in system.entities.values() if e.root_joint_id],
-            "contacts": contacts}
+            "contacts": contacts, "cone_smoothing": CONE_SMOOTHING}
 
 
 def _surface_spec(surface):

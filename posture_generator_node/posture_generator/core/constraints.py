@@ -15,7 +15,12 @@ from .curvature import cross, wrench_on_twist
 from .spatial import FLIP_X, rot_z, skew
 
 CORNER_ROWS = np.repeat(np.arange(4), 3)  # the row of each of a contact's 12 force variables
-CONE_SMOOTHING = 1e-3  # N: keeps the cone's gradient defined at zero force
+# N: keeps the cone's gradient defined at zero tangential force. The row mu h - sqrt(|f_t|^2 + e^2)
+# + e is exact at |f_t| = 0 and lets |f_t| exceed mu h by up to e as |f_t| grows: at 1e-3 N,
+# bench_verdicts' heavy sticks had 'solved' postures whose corner forces of ~74 N (suction near
+# its adhesion) lay 1.005e-3 N outside the true cone. At 1e-4 N the true cone holds within
+# 1.1e-4 N (with the 1e-5 feasibility tolerance).
+CONE_SMOOTHING = 1e-4
 INF = 2e19
 CURVATURE_DISTANCE = 0.05  # m: collision pairs this close to their margin enter the Hessian
 
