@@ -41,6 +41,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SolvePosture.srv"
   "srv/PlanContacts.srv"
   "srv/CancelPlan.srv"
+  "srv/GeneratorHealth.srv"
   DEPENDENCIES ${interface_deps}
 )
 

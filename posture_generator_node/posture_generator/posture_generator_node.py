@@ -22,14 +22,24 @@ offending field. See service_core.py.
 
 Parameters (all read once at start-up, hence read-only): model_dirs, scenario_dirs (relative
 entries are resolved against $CONTACT_PLANNING_ROOT, else the repository the package runs from,
-else the current directory), max_request_bytes, cache_size, service_name, solutions_topic;
-the limits max_solve_time_s (options.time_limit_s is clamped to it), max_json_depth,
-max_entities, max_links, max_joints, max_contacts, max_collision_pairs (see
-core/limits.py).
+else the current directory), max_request_bytes, cache_size, service_name, solutions_topic,
+max_queued_requests, service_queue_depth; the limits max_solve_time_s (options.time_limit_s is
+clamped to it), max_json_depth, max_entities, max_links, max_joints, max_contacts,
+max_collision_pairs (see core/limits.py).
 
-One request is solved at a time (a SingleThreadedExecutor): a generator is one CPU's worth of
-solving, and more generator processes are how the planner gets more (README, "Limits and
-faults").
+Admission: one request is solved at a time, by a solver thread (service_core.SolveQueue): a
+generator is one CPU's worth of solving, and more generator processes are how the planner gets
+more (README, "Limits and faults"). The service callback is a coroutine that hands the request
+to that thread and awaits its outcome, so the executor takes every request as soon as it
+arrives: up to ``max_queued_requests`` wait in order behind the one being solved, and any
+request beyond is answered at once with ``success`` False and ``error_code`` BUSY. The service's
+history (``service_queue_depth``, KEEP_LAST) only has to hold the requests that arrive between
+two takes of the executor; rclpy's default of 10 dropped requests of a burst unanswered.
+
+Health: ``<service_name>/health`` (contact_planning_interfaces/srv/GeneratorHealth; with the
+default name /posture_generator/solve_posture/health) says which request is being solved, for
+how long, and which wait. The executor answers it while a solve runs, so an answer means the
+process is alive: the planner asks it of a generator whose call runs long or timed out.
 
 SIGINT / SIGTERM: rclpy shuts the context down, spin returns, the node exits with status 0.
 """
@@ -42,22 +52,45 @@ import time
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from contact_planning_interfaces.srv import SolvePosture
+from rclpy.task import Future
 
+from contact_planning_interfaces.srv import GeneratorHealth, SolvePosture
+
+from .core import RequestError
 from .core.limits import Limits
-from .service_core import (DEFAULT_CACHE_SIZE, DEFAULT_MAX_REQUEST_BYTES,
-                           DEFAULT_MAX_SOLVE_TIME_S, LIMIT_PARAMETERS, PostureService,
-                           resolve_dirs)
+from .service_core import (DEFAULT_CACHE_SIZE, DEFAULT_MAX_QUEUED_REQUESTS,
+                           DEFAULT_MAX_REQUEST_BYTES, DEFAULT_MAX_SOLVE_TIME_S,
+                           DEFAULT_SERVICE_QUEUE_DEPTH, LIMIT_PARAMETERS, PostureService,
+                           SolveQueue, error_message, resolve_dirs)
 
 NODE_NAME = "posture_generator"
 SOLUTIONS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+
+def service_qos(depth: int) -> QoSProfile:
+    """QoS of a service that takes bursts: rclpy's service default (reliable, volatile) with a
+    history of `depth` requests instead of 10 (a request beyond the history is dropped by the
+    middleware before the node sees it, and never answered)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def queue_depth_parameter(node, default: int = DEFAULT_SERVICE_QUEUE_DEPTH) -> int:
+    """Declare `service_queue_depth` (both nodes declare it alike); its value."""
+    return node.declare_parameter("service_queue_depth", default, _int(
+        "History depth of the node's services (requests received and not yet taken by the "
+        "executor, and responses not yet acknowledged): it must cover the largest burst of "
+        "simultaneous requests; the executor takes each at once and answers BUSY beyond what "
+        "the node holds.", 10, 100_000)).value
 
 
 def _int(description, low, high):
@@ -127,6 +160,12 @@ class PostureGeneratorNode(Node):
                                 floating_point_range=[FloatingPointRange(
                                     from_value=0.01, to_value=3600.0, step=0.0)])
         ).value
+        max_queued = self.declare_parameter(
+            "max_queued_requests", DEFAULT_MAX_QUEUED_REQUESTS, _int(
+                "Requests that may wait behind the one being solved (answered in order); a "
+                "request beyond is answered at once with error_code BUSY. A queued request's wait "
+                "counts against its caller's timeout.", 0, 1000)).value
+        depth = queue_depth_parameter(self)
         self.limits = declare_limits(self)
 
         self.model_dirs = resolve_dirs(model_dirs)
@@ -139,9 +178,18 @@ class PostureGeneratorNode(Node):
         # executor, which runs it once the service callback (and its send_response) is done.
         self._unpublished = collections.deque()
         self._publish_later = self.create_guard_condition(self._publish_pending)
-        self._service = self.create_service(SolvePosture, service_name, self._on_request)
+        self.solver = SolveQueue(self.core.handle, max_queued)
+        # Reentrant: a request awaiting its solve must not keep the next ones (nor health
+        # requests) from being taken, as the node's default mutually exclusive group would.
+        group = ReentrantCallbackGroup()
+        self._service = self.create_service(SolvePosture, service_name, self._on_request,
+                                            qos_profile=service_qos(depth), callback_group=group)
+        self._health = self.create_service(GeneratorHealth, f"{self._service.service_name}/health",
+                                           self._on_health, qos_profile=service_qos(depth),
+                                           callback_group=group)
         self.get_logger().info(
-            f"serving {self._service.service_name}, publishing {self._publisher.topic_name}; "
+            f"serving {self._service.service_name} (one solving, {max_queued} waiting, then "
+            f"BUSY) and {self._health.service_name}, publishing {self._publisher.topic_name}; "
             f"models {self.model_dirs}, scenarios {self.scenario_dirs} "
             f"({', '.join(self.core.library.scenario_names()) or 'none found'})")
 
@@ -149,9 +197,20 @@ class PostureGeneratorNode(Node):
     def service_name(self) -> str:
         return self._service.service_name
 
-    def _on_request(self, request, response):
+    async def _on_request(self, request, response):
+        """Hand the request to the solver thread and await its outcome (a coroutine: the
+        executor goes on taking requests); BUSY at once when the node holds all it takes."""
         started = time.perf_counter()
-        success, code, message, result_json = self.core.handle(request.problem_json)
+        done = Future(executor=self.executor)
+        done.add_done_callback(lambda _f: None)  # completing it wakes the executor
+        try:
+            self.solver.submit(request.problem_json, done.set_result)
+        except RequestError as exc:
+            response.success, response.error_code = False, exc.code
+            response.message, response.result_json = error_message(exc), ""
+            self.get_logger().warning(f"request refused: {exc.code}: {response.message}")
+            return response
+        success, code, message, result_json = await done
         response.success = success
         response.error_code = code
         response.message = message
@@ -167,6 +226,13 @@ class PostureGeneratorNode(Node):
             self.get_logger().error(f"{code}: {message}")
         else:
             self.get_logger().warning(f"request refused: {code}: {message}")
+        return response
+
+    def _on_health(self, _request, response):
+        status = self.solver.status()
+        response.solving, response.solving_for_s = status["solving"], status["solving_for_s"]
+        response.queued, response.max_queued = status["queued"], status["max_queued"]
+        response.answered, response.busy = status["answered"], status["busy"]
         return response
 
     def _publish_pending(self):
@@ -201,6 +267,8 @@ def main(args=None) -> int:
 
 
 def _shutdown(executor, node):
+    if node is not None:
+        node.solver.stop(timeout=0.0)
     try:
         executor.shutdown(timeout_sec=1.0)
     except Exception:

@@ -37,8 +37,10 @@ import logging
 import math
 import os
 import threading
+import time
 import traceback
 from pathlib import Path
+from typing import Callable
 
 from .core import ModelLibrary, PostureGenerator, RequestError, System
 from .core import errors
@@ -49,7 +51,10 @@ from .core.schemas import validate
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
 DEFAULT_MAX_SOLVE_TIME_S = 60.0
+DEFAULT_MAX_QUEUED_REQUESTS = 4
+DEFAULT_SERVICE_QUEUE_DEPTH = 100
 MAX_MESSAGE_CHARS = 2000
+BUSY = "BUSY"  # the node holds as many requests as it takes; shared with the planner
 
 # The problem-size caps, as node parameters of both nodes: (name, description, low, high).
 # Defaults are Limits()'s. Shared so that the two nodes declare them alike.
@@ -376,3 +381,93 @@ def _message(exc: RequestError) -> str:
 def error_message(exc: RequestError) -> str:
     """The response message of a refused request (shared with the planner)."""
     return _message(exc)
+
+
+# --------------------------------------------------------------------------------------------
+# Admission: one solver thread, a bounded queue, BUSY beyond it
+# --------------------------------------------------------------------------------------------
+def request_id_of(text) -> str:
+    """The request_id of a request's JSON text ("" if it has none or is not a JSON object)."""
+    try:
+        value = json.loads(text)
+    except (TypeError, ValueError, RecursionError):
+        return ""
+    rid = value.get("request_id") if isinstance(value, dict) else None
+    return rid if isinstance(rid, str) else ""
+
+
+class SolveQueue:
+    """Requests solved one at a time by a thread of its own, in the order they came.
+
+    ``submit(text, on_done)`` takes a request when fewer than ``1 + max_queued`` are held (the
+    one being solved and those waiting), else raises RequestError BUSY at once; ``on_done`` is
+    later called, in the solver thread, with ``solve(text)``'s outcome. So the node's executor
+    stays free while a solve runs: it takes every request as it arrives (none piles up in the
+    middleware, where a full history drops requests unanswered), refuses the excess at once, and
+    answers health requests (:meth:`status`).
+    """
+
+    def __init__(self, solve: Callable[[str], tuple], max_queued: int = DEFAULT_MAX_QUEUED_REQUESTS,
+                 clock: Callable[[], float] = time.monotonic):
+        self._solve = solve
+        self.max_queued = max(0, int(max_queued))
+        self._clock = clock
+        self._waiting: collections.deque = collections.deque()  # (request_id, text, on_done)
+        self._solving = None  # (request_id, started)
+        self._cond = threading.Condition()
+        self._stopping = False
+        self.answered = 0
+        self.busy = 0
+        self._thread = threading.Thread(target=self._work, name="posture-solver", daemon=True)
+        self._thread.start()
+
+    def submit(self, text, on_done: Callable[[tuple], None]) -> None:
+        rid = request_id_of(text)
+        with self._cond:
+            held = len(self._waiting) + (self._solving is not None)
+            if held >= 1 + self.max_queued or self._stopping:
+                self.busy += 1
+                raise RequestError(BUSY, "(root)",
+                                   f"this posture generator holds {held} request(s), the most it "
+                                   f"takes (one solving, max_queued_requests = "
+                                   f"{self.max_queued} waiting); retry later or elsewhere")
+            self._waiting.append((rid, text, on_done))
+            self._cond.notify()
+
+    def status(self) -> dict:
+        """What the generator holds: {solving, solving_for_s, queued, max_queued, answered,
+        busy}."""
+        with self._cond:
+            solving, started = self._solving or ("", None)
+            return {"solving": solving,
+                    "solving_for_s": 0.0 if started is None else self._clock() - started,
+                    "queued": [rid for rid, _text, _done in self._waiting],
+                    "max_queued": self.max_queued, "answered": self.answered,
+                    "busy": self.busy}
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Take no more requests; the solve under way ends on its own (the thread is a daemon)."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join(timeout)
+
+    def _work(self):
+        while True:
+            with self._cond:
+                while not self._waiting and not self._stopping:
+                    self._cond.wait()
+                if self._stopping:
+                    return
+                rid, text, on_done = self._waiting.popleft()
+                self._solving = (rid, self._clock())
+            try:
+                outcome = self._solve(text)
+            except Exception as exc:  # solve() answers every request itself; never lose one
+                _log.error("posture solve failed:\n%s", traceback.format_exc())
+                outcome = (False, errors.INTERNAL_ERROR,
+                           _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
+            with self._cond:
+                self._solving = None
+                self.answered += 1
+            on_done(outcome)
