@@ -63,6 +63,7 @@ from rclpy.task import Future
 from contact_planning_interfaces.srv import CancelPlan, PlanContacts
 from posture_generator.core import RequestError
 from posture_generator.core.limits import Limits
+from posture_generator.posture_generator_node import queue_depth_parameter, service_qos
 from posture_generator.service_core import LIMIT_PARAMETERS, error_message, resolve_dirs
 
 from .planning_service import (BUSY, DEFAULT_MAX_REQUEST_BYTES, DEFAULT_TIME_LIMIT_S,  # noqa: F401
@@ -99,14 +100,17 @@ class ContactPlannerNode(Node):
         self._group = ReentrantCallbackGroup()
         self.solver = ServicePostureSolver(self, self.posture_services, self._call_timeout,
                                            self._discovery_timeout, self._group,
-                                           self._in_flight, self.stopping, self._quarantine)
+                                           self._in_flight, self.stopping, self._quarantine,
+                                           self._health_interval, self._health_timeout,
+                                           self._queue_depth)
         self.plans = PlanQueue(self.max_concurrent_plans, self.max_queued_plans, self._run_job)
         # events, plan, posture results, markers, joint states; and the MCAP bag per request
         self.outputs = PlanOutputs(self, self.model_dirs, self.record, self.recording_dir)
+        qos = service_qos(self._queue_depth)
         self._plan_service = self.create_service(PlanContacts, "~/plan_contacts", self._on_plan,
-                                                 callback_group=self._group)
+                                                 qos_profile=qos, callback_group=self._group)
         self._cancel_service = self.create_service(CancelPlan, "~/cancel", self._on_cancel,
-                                                   callback_group=self._group)
+                                                   qos_profile=qos, callback_group=self._group)
         if self._call_timeout <= self.caps.max_solve_time_s:
             self.get_logger().warning(
                 f"posture_call_timeout_s ({self._call_timeout:g} s) is not above "
@@ -146,8 +150,17 @@ class ContactPlannerNode(Node):
             "How long a batch waits for a first posture service to appear (s) before the plan "
             "ends with solver_error.", 0.0, 600.0)).value
         self._quarantine = p("posture_quarantine_s", 30.0, _float(
-            "How long a posture service that timed out is used only when no other is ready "
-            "(s); an answer from it ends the quarantine.", 0.0, 3600.0)).value
+            "How long a posture service that timed out, and offers no health service "
+            "(<service>/health) that could clear it, is left out (s); an answer from it ends "
+            "this earlier.", 0.0, 3600.0)).value
+        self._health_interval = p("posture_health_interval_s", 1.0, _float(
+            "How often a posture generator is asked for its health (<service>/health) while a "
+            "call to it has run this long, or while it is suspect (s).", 0.05, 600.0)).value
+        self._health_timeout = p("posture_health_timeout_s", 3.0, _float(
+            "A generator that leaves a health request unanswered this long is suspect: its "
+            "calls go to another generator and it gets no requests until it answers one "
+            "(s).", 0.05, 600.0)).value
+        self._queue_depth = queue_depth_parameter(self)
         self._in_flight = p("max_in_flight_per_service", 1, _int(
             "Requests sent to one posture service at a time, over all plans (1: a generator "
             "solves one at a time; more only queue there).", 1, 64)).value
@@ -202,10 +215,11 @@ class ContactPlannerNode(Node):
             return response
 
         try:
+            self.plans.check_room()  # a full queue refuses a burst before parsing it
             problem, notes = self.core.prepare_with_notes(request.request_json)
             done = Future(executor=self.executor)
             done.add_done_callback(lambda _f: None)  # completing it wakes the executor
-            self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
+            waiting = self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
         except RequestError as exc:
             message = error_message(exc)
             self.get_logger().warning(f"plan request refused: {exc.code}: {message}")
@@ -216,7 +230,8 @@ class ContactPlannerNode(Node):
                           "")
         self.get_logger().info(
             f"plan {problem.request_id}: {problem.scenario or 'inline system'}, strategy "
-            f"{problem.strategy} (queued: {len(self.plans.request_ids()['queued'])})")
+            f"{problem.strategy}, " + (f"queued behind {waiting} plan(s)" if waiting
+                                       else "started"))
         plan = await done
         return answer(*response_of(plan))
 
@@ -235,7 +250,8 @@ class ContactPlannerNode(Node):
 
     # ------------------------------------------------------------------ plans (worker threads)
     def _run_job(self, job: PlanJob) -> dict:
-        """Run one plan; publish its events and plan. Called by PlanQueue, in its threads."""
+        """Run one plan; publish its events and plan. Called by PlanQueue, in its threads.
+        Returns once the plan is published (its drawings and the end of its bag follow)."""
         session = self.outputs.open(job.request_id)
         try:
             solver = self.solver.for_plan(lambda: job.token.is_set() or self.stopping.is_set())
@@ -243,8 +259,9 @@ class ContactPlannerNode(Node):
                                  lambda: job.token.is_set() or self.stopping.is_set(), job.notes)
             if solver.refusals and plan["status"] in ("initial_infeasible", "no_plan"):
                 plan["message"] += f"; the posture generator refused: {solver.refusals[0]}"
-            plan["recording"] = {"path": session.path} if session.path else None
-            session.plan(plan)
+            if solver.faults:
+                plan["solver_faults"] = list(solver.faults)
+            plan = session.plan(plan)
         finally:
             session.close()
         stats = plan["statistics"]

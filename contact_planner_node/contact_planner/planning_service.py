@@ -272,7 +272,7 @@ class PlanJob:
 
 class PlanQueue:
     """First come, first served. ``run_job(job) -> plan`` runs in a worker thread; a queued job
-    that is cancelled is run at once in the cancelling thread (with its token set the search
+    that is cancelled is run at once in a thread of its own (with its token set the search
     stops before any solve, so this is immediate) instead of waiting for a free worker.
 
     A request_id names one plan at a time: while a plan with that id is queued or running,
@@ -287,13 +287,15 @@ class PlanQueue:
         self._running: list = []
         self._cond = threading.Condition()
         self._stopping = False
+        self._cancelled_threads: list = []  # queued plans cancelled, being answered
         self._workers = [threading.Thread(target=self._work, name=f"plan-worker-{i}",
                                           daemon=True) for i in range(self.max_running)]
         for worker in self._workers:
             worker.start()
 
-    def submit(self, job: PlanJob) -> None:
-        """Queue a job; RequestError BUSY or REQUEST_ID_IN_USE when it cannot be taken."""
+    def submit(self, job: PlanJob) -> int:
+        """Queue a job; RequestError BUSY or REQUEST_ID_IN_USE when it cannot be taken. Returns
+        how many plans wait before it (0: it starts at once)."""
         with self._cond:
             if self._stopping:
                 raise RequestError(BUSY, "(root)", "the planner is shutting down")
@@ -301,15 +303,26 @@ class PlanQueue:
                 raise RequestError(REQUEST_ID_IN_USE, "request_id",
                                    f"a plan with request_id {job.request_id!r} is already "
                                    "running or queued")
-            free = self.max_running - len(self._running)
-            if len(self._queue) >= self.max_queued + max(0, free):
-                raise RequestError(BUSY, "(root)",
-                                   f"{len(self._running)} plans are running and "
-                                   f"{len(self._queue)} queued, the most this node takes "
-                                   f"(max_concurrent_plans = {self.max_running}, "
-                                   f"max_queued_plans = {self.max_queued}); retry later")
+            self._check_room()
             self._queue.append(job)
             self._cond.notify()
+            free = self.max_running - len(self._running)
+            return max(0, len(self._queue) - free)
+
+    def check_room(self) -> None:
+        """RequestError BUSY if a new plan would be refused now (a cheap check made before a
+        request is parsed, so that a burst is refused quickly)."""
+        with self._cond:
+            self._check_room()
+
+    def _check_room(self):
+        free = self.max_running - len(self._running)
+        if len(self._queue) >= self.max_queued + max(0, free):
+            raise RequestError(BUSY, "(root)",
+                               f"{len(self._running)} plans are running and "
+                               f"{len(self._queue)} queued, the most this node takes "
+                               f"(max_concurrent_plans = {self.max_running}, "
+                               f"max_queued_plans = {self.max_queued}); retry later")
 
     def cancel(self, request_id: str = "") -> list:
         """Cancel the running and queued plans with this request_id (empty: all). Returns
@@ -323,8 +336,14 @@ class PlanQueue:
                 job.state = "running"
         for job in jobs:
             job.token.set()
-        for job in queued:  # answered now: a cancelled search stops before its first solve
-            self._finish(job)
+        for job in queued:  # answered now (a cancelled search stops before its first solve),
+            # in a thread of its own: the CancelPlan call does not wait for the plan's output
+            thread = threading.Thread(target=self._finish, args=(job,), daemon=True,
+                                      name=f"plan-cancelled-{job.request_id}")
+            with self._cond:
+                self._cancelled_threads = [t for t in self._cancelled_threads if t.is_alive()]
+                self._cancelled_threads.append(thread)
+            thread.start()
         return jobs
 
     def request_ids(self) -> dict:
@@ -339,8 +358,10 @@ class PlanQueue:
             self._cond.notify_all()
         self.cancel("")
         deadline = time.monotonic() + timeout
-        for worker in self._workers:
-            worker.join(timeout=max(0.0, deadline - time.monotonic()))
+        with self._cond:
+            threads = self._workers + self._cancelled_threads
+        for thread in threads:
+            thread.join(timeout=max(0.0, deadline - time.monotonic()))
 
     # --- internals -----------------------------------------------------------------------------
     def _work(self):

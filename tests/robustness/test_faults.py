@@ -1,15 +1,17 @@
-"""Faults (issue 4, item 3): a posture generator killed (SIGKILL), frozen (SIGSTOP) or stopped
-(SIGINT) in the middle of a plan, with and without a second generator; a planner killed in the
-middle of a plan and restarted.
+"""Faults (issue 4, item 3; issue 19, item 3): a posture generator killed (SIGKILL), frozen
+(SIGSTOP) or stopped (SIGINT) in the middle of a plan, with and without a second generator; a
+killed generator costs a plan at most one call timeout, and later plans none; a generator
+frozen for longer than a solve's time limit does not turn the plan into no_plan; a planner
+killed in the middle of a plan and restarted.
 
 The fault is injected when the planner announces an expansion (`node_expanded`: the batch of
 its children is being sent), so that calls are in flight to the victim. Outcomes, within the
 configured timeouts (posture_call_timeout_s = CALL_TIMEOUT):
 
-* with a second generator: the victim's calls time out (or its service leaves the graph), the
-  children are re-sent to the other generator, the plan reaches its goal with the expected
-  sequence, and the later batches go to the other generator only (the victim is quarantined,
-  or gone);
+* with a second generator: the victim leaves its health request unanswered (or its calls time
+  out, or its service leaves the graph), the children are re-sent to the other generator, the
+  plan reaches its goal with the expected sequence, and the later batches go to the other
+  generator only (the victim is suspect until it answers a health request, or gone);
 * alone: the plan ends with status solver_error and a message naming the service and why;
   nothing hangs, and once the generator is back (SIGCONT) the planner plans again;
 * a planner restarted after SIGKILL serves again, with no stale state.
@@ -178,3 +180,99 @@ def test_planner_restarted_after_a_crash_serves_again(ros_client, nodes, ros_log
         ros_client.unsubscribe(events)
     finally:
         restarted.stop()
+
+
+def test_a_killed_generator_among_two_costs_a_plan_at_most_one_call_timeout(ros_client, nodes,
+                                                                           solutions):
+    """Counted, not timed: each call that waits out posture_call_timeout_s is a `timed_out`
+    fault of the plan (its solver_faults); a call re-sent because its generator left a health
+    request unanswered costs a health timeout instead (`not_answering`)."""
+    planner_name = "contact_planner_kill_cost"
+    victim_name, spare_name = "posture_generator_kc_victim", "posture_generator_kc_spare"
+    gens, planner = nodes(generators=(victim_name, spare_name), planner=planner_name,
+                          planner_overrides={**PLANNER_PARAMS, "posture_call_timeout_s": 40.0,
+                                             "max_solve_time_s": 20.0})
+    victim, spare = gens
+    victim_service = f"/{victim_name}/solve_posture"
+    spare_solutions = solutions(spare_name)
+    events = _subscribe(ros_client, planner_name)
+    rid = "kill-cost"
+    call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+    events.wait_for(_expanding(rid), timeout=120)
+    victim.signal_group(signal.SIGKILL)
+    response, plan_dict = call.wait(40.0 + MARGIN + 120)
+    assert response.success, response.message
+    validate_json(plan_dict, "plan")
+    assert plan_dict["status"] == "goal_reached", plan_dict["message"]
+    assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
+    faults = plan_dict.get("solver_faults", [])
+    assert sum(f["fault"] == "timed_out" for f in faults) <= 1, faults
+    victims = [f for f in faults if f["service"] == victim_service]
+    assert len(victims) <= 1, faults  # the call in flight at the kill, sent again once
+    assert all(f["fault"] in ("not_answering", "timed_out", "left_graph") for f in victims)
+    # the next plan sends nothing to the dead generator, although it is still on the graph
+    response, again = plan(ros_client, f"/{planner_name}/plan_contacts",
+                           {"scenario": "seed_s1_one_platform", "request_id": rid + "-next"},
+                           timeout=120)
+    assert response.success and again["status"] == "goal_reached", response.message
+    assert "solver_faults" not in again, again["solver_faults"]
+    spare_ids = {m["request_id"] for m in spare_solutions.wait_for(
+        lambda ms: any(m.get("request_id") == again["postures"][-1]["result"]["request_id"]
+                       for m in ms), 30)}
+    assert all(p["result"]["request_id"] in spare_ids for p in again["postures"])
+    assert planner.alive() and spare.alive()
+    ros_client.unsubscribe(events)
+
+
+FREEZE_S = 10.0   # longer than a solve's time limit, shorter than the call timeout
+
+
+def _health(ros_client, generator):
+    from contact_planning_interfaces.srv import GeneratorHealth
+    return ros_client.call(GeneratorHealth, f"/{generator}/solve_posture/health",
+                           GeneratorHealth.Request(), timeout=10.0)
+
+
+def _stop_while_solving(ros_client, generator, process, timeout=120.0):
+    """SIGSTOP the generator as soon as its health says it is solving a request of the plan
+    that has just begun; returns that request_id."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = _health(ros_client, generator)
+        if status.solving and status.solving_for_s < 0.1:
+            process.signal_group(signal.SIGSTOP)
+            return status.solving
+    raise TimeoutError(f"{generator} was never seen starting a solve")
+FROZEN_PARAMS = {**PLANNER_PARAMS, "max_solve_time_s": 3.0, "posture_call_timeout_s": 60.0}
+
+
+@pytest.mark.parametrize("generators", [
+    2, pytest.param(1, marks=pytest.mark.xfail(strict=False, reason=(
+        "issue 13 (the lead's verdict work): alone, the frozen generator's solve comes back "
+        "`time_limit` after FREEZE_S of wall time, and the search still counts that as "
+        "infeasible; it passes once time_limit is retried and the time limit counts CPU time")))])
+def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan(
+        ros_client, nodes, generators):
+    planner_name = f"contact_planner_frozen_{generators}"
+    names = [f"posture_generator_frozen_{generators}_{i}" for i in range(generators)]
+    gens, planner = nodes(generators=names, planner=planner_name, planner_overrides={
+        **FROZEN_PARAMS, "posture_services": [f"/{n}/solve_posture" for n in names]})
+    events = _subscribe(ros_client, planner_name)
+    rid = f"frozen-{generators}"
+    call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+    events.wait_for(_expanding(rid), timeout=120)
+    frozen = _stop_while_solving(ros_client, names[0], gens[0])
+    try:
+        time.sleep(FREEZE_S)  # the fault itself: the process is stopped this long
+    finally:
+        gens[0].signal_group(signal.SIGCONT)
+    # the freeze hit a solve in the middle: right after, the generator is still on it
+    assert _health(ros_client, names[0]).solving == frozen
+    response, plan_dict = call.wait(FREEZE_S + 60.0 + MARGIN + 120)
+    assert response.success, response.message
+    validate_json(plan_dict, "plan")
+    assert plan_dict["status"] == "goal_reached", plan_dict["message"]
+    assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
+    ros_client.unsubscribe(events)

@@ -1,7 +1,8 @@
 """Unit tests (no ROS graph) of the pieces behind the robustness guarantees: the URDF scan and
 the limits (core/limits.py), request parsing (service_core.parse_json_request), the plan queue
-(planning_service.PlanQueue), the posture client's dispatch, timeouts, quarantine and
-cancellation (posture_client.ServicePostureSolver, with a fake node), and the search core's
+(planning_service.PlanQueue), the posture client's dispatch, timeouts, health checks, BUSY
+answers, lost requests and cancellation (posture_client.ServicePostureSolver, with a fake
+node), the posture generator's admission (service_core.SolveQueue), and the search core's
 answer to a cancelled batch.
 """
 from __future__ import annotations
@@ -180,22 +181,53 @@ class _Logger:
 
 
 class _Client:
+    """A SolvePosture or GeneratorHealth client of the fake node. A service behaves as the
+    node says: "answer" (solves, and answers health requests listing what it holds),
+    "silent" (dead or frozen: answers nothing), "busy" (answers BUSY), "lose_first" (alive,
+    but the first request it is sent never arrives), "no_health" (answers, offers no health
+    service)."""
+
     def __init__(self, node, name):
         self.node, self.name = node, name
+        self.health = name.endswith("/health")
+        self.service = name[:-len("/health")] if self.health else name
         self.pending = []
 
     def service_is_ready(self):
-        return self.name in self.node.alive
+        if self.health and self.node.behaviour.get(self.service) == "no_health":
+            return False
+        return self.service in self.node.alive
 
     def call_async(self, request):
         from rclpy.task import Future
         future = Future()
-        self.pending.append(future)
-        self.node.sent.append((self.name, json.loads(request.problem_json)))
-        behaviour = self.node.behaviour.get(self.name, "answer")
-        if behaviour == "answer":
+        behaviour = self.node.behaviour.get(self.service, "answer")
+        if self.health:
+            self.node.health_calls.append(self.service)
+            if behaviour != "silent":
+                threading.Timer(self.node.delay / 5, self._health, (future,)).start()
+            return future
+        problem = json.loads(request.problem_json)
+        self.node.sent.append((self.name, problem))
+        lost = behaviour == "lose_first" and not self.node.lost_once.get(self.name)
+        if lost:
+            self.node.lost_once[self.name] = True
+            return future
+        self.pending.append((future, problem["request_id"]))
+        if behaviour in ("answer", "no_health", "lose_first"):
             threading.Timer(self.node.delay, self._answer, (future, request)).start()
+        elif behaviour == "busy":
+            threading.Timer(0.001, self._busy, (future,)).start()
         return future
+
+    def _health(self, future):
+        from contact_planning_interfaces.srv import GeneratorHealth
+        response = GeneratorHealth.Response()
+        held = [rid for f, rid in self.node.clients[self.service].pending if not f.done()]
+        response.solving = held[0] if held else ""
+        response.queued = held[1:]
+        if not future.done():
+            future.set_result(response)
 
     def _answer(self, future, request):
         from contact_planning_interfaces.srv import SolvePosture
@@ -208,9 +240,14 @@ class _Client:
         if not future.done():
             future.set_result(response)
 
+    def _busy(self, future):
+        from contact_planning_interfaces.srv import SolvePosture
+        response = SolvePosture.Response(success=False, error_code="BUSY", message="(root): busy")
+        if not future.done():
+            future.set_result(response)
+
     def remove_pending_request(self, future):
-        if future in self.pending:
-            self.pending.remove(future)
+        self.pending = [(f, rid) for f, rid in self.pending if f is not future]
 
 
 class _FakeNode:
@@ -219,13 +256,15 @@ class _FakeNode:
         self.behaviour = dict(behaviour or {})
         self.delay = delay
         self.sent = []
+        self.health_calls = []
+        self.lost_once = {}
         self.logger = _Logger()
         self.clients = {}
 
     def get_service_names_and_types(self):
         return [(n, ["contact_planning_interfaces/srv/SolvePosture"]) for n in sorted(self.alive)]
 
-    def create_client(self, _type, name, callback_group=None):
+    def create_client(self, _type, name, qos_profile=None, callback_group=None):
         self.clients[name] = _Client(self, name)
         return self.clients[name]
 
@@ -241,6 +280,8 @@ def _solver(node, **kwargs):
     from contact_planner.posture_client import ServicePostureSolver
     kwargs.setdefault("call_timeout_s", 0.5)
     kwargs.setdefault("discovery_timeout_s", 0.2)
+    kwargs.setdefault("health_interval_s", 0.1)
+    kwargs.setdefault("health_timeout_s", 0.3)
     return ServicePostureSolver(node, **kwargs)
 
 
@@ -252,31 +293,120 @@ def test_batch_is_spread_over_the_services():
     assert by.count("/a") == 3 and by.count("/b") == 3
 
 
-def test_a_silent_service_times_out_is_retried_elsewhere_and_quarantined():
+def test_a_silent_service_times_out_is_retried_elsewhere_and_left_out():
     node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent"})
-    solver = _solver(node, quarantine_s=60.0)
-    results = solver.solve_many(_requests(4))
+    solver = _solver(node, health_timeout_s=5.0)  # the call timeout comes first
+    plan = solver.for_plan()
+    results = plan.solve_many(_requests(4))
     assert all(r["by"] == "/b" for r in results)
-    assert "/a" in solver.quarantined()
+    assert solver.suspects() == {"/a": "timed out after 0.5 s"}
+    assert [(f["service"], f["fault"], f["request_id"]) for f in plan.faults] == \
+        [("/a", "timed_out", "r/0")]
     sent_before = len([s for s in node.sent if s[0] == "/a"])
     results = solver.solve_many(_requests(4, "s"))  # the next batch avoids /a
     assert all(r["by"] == "/b" for r in results)
     assert len([s for s in node.sent if s[0] == "/a"]) == sent_before
 
 
+def test_a_generator_that_stops_answering_its_health_check_costs_no_call_timeout():
+    """A killed or frozen generator among two: its call goes to the other one as soon as its
+    health request goes unanswered, long before the call timeout; later batches and plans
+    leave it out."""
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent"}, delay=0.3)
+    solver = _solver(node, call_timeout_s=60.0)
+    plan = solver.for_plan()
+    started = time.monotonic()
+    results = plan.solve_many(_requests(2))
+    assert time.monotonic() - started < 30.0  # the 60 s call timeout was not waited for
+    assert all(r["by"] == "/b" for r in results)
+    assert [(f["service"], f["fault"]) for f in plan.faults] == [("/a", "not_answering")]
+    assert "/a" in solver.suspects() and "health check" in solver.suspects()["/a"]
+    sent_to_a = len([s for s in node.sent if s[0] == "/a"])
+    again = solver.for_plan()
+    assert all(r["by"] == "/b" for r in again.solve_many(_requests(3, "next")))
+    assert again.faults == [] and len([s for s in node.sent if s[0] == "/a"]) == sent_to_a
+
+
+def test_a_suspect_generator_gets_work_again_once_it_answers_its_health_check():
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent"})
+    solver = _solver(node)
+    solver.solve_many(_requests(2))
+    assert "/a" in solver.suspects()
+    node.behaviour["/a"] = "answer"  # back (SIGCONT): it answers the next health request
+    deadline = time.monotonic() + 10.0
+    while solver.suspects() and time.monotonic() < deadline:
+        solver.solve_many(_requests(2, f"t{time.monotonic()}"))
+    assert solver.suspects() == {}
+    results = solver.solve_many(_requests(4, "u"))
+    assert {r["by"] for r in results} == {"/a", "/b"}
+
+
+def test_a_lost_request_is_sent_again_without_waiting_for_the_call_timeout():
+    """The generator is alive but never got the request (or its answer was lost): its health
+    answers do not list it, and the request is sent again."""
+    node = _FakeNode(["/a"], behaviour={"/a": "lose_first"})
+    solver = _solver(node, call_timeout_s=60.0)
+    plan = solver.for_plan()
+    started = time.monotonic()
+    results = plan.solve_many(_requests(1))
+    assert time.monotonic() - started < 30.0
+    assert results[0]["by"] == "/a" and results[0]["request_id"] == "r/0"
+    assert [f["fault"] for f in plan.faults] == ["lost"]
+    assert solver.suspects() == {}  # alive: not suspect
+    assert len(node.sent) == 2
+
+
+def test_busy_answers_send_the_request_elsewhere_and_back_off():
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "busy"})
+    solver = _solver(node, call_timeout_s=5.0)
+    plan = solver.for_plan()
+    results = plan.solve_many(_requests(4))
+    assert all(r["by"] == "/b" for r in results)  # never infeasible for being busy
+    busy = [f for f in plan.faults if f["fault"] == "busy"]
+    assert busy and all(f["service"] == "/a" for f in busy)
+    assert len(busy) <= 3  # backed off, not asked again and again
+    assert solver.suspects() == {}
+
+
+def test_a_lone_busy_generator_is_waited_for_then_reported():
+    from contact_planner.core.solver_interface import SolverUnavailable
+    node = _FakeNode(["/a"], behaviour={"/a": "busy"})
+    solver = _solver(node, call_timeout_s=1.0)
+    with pytest.raises(SolverUnavailable) as info:
+        solver.solve_many(_requests(1))
+    assert "answered BUSY" in str(info.value) and "/a" in str(info.value)
+    node.behaviour["/a"] = "answer"
+    assert solver.solve_many(_requests(1, "free"))[0]["by"] == "/a"
+
+
+def test_a_generator_without_health_service_is_quarantined_instead():
+    node = _FakeNode(["/a", "/b"], behaviour={"/a": "silent"})
+    solver = _solver(node, quarantine_s=0.5)
+    solver.solve_many(_requests(2))
+    assert "/a" in solver.suspects()
+    node.behaviour["/a"] = "no_health"  # alive again, but nothing can tell the planner so
+    deadline = time.monotonic() + 10.0
+    while solver.suspects() and time.monotonic() < deadline:
+        solver.solve_many(_requests(1, f"v{time.monotonic()}"))
+        time.sleep(0.05)
+    assert solver.suspects() == {}  # the quarantine ended
+    results = solver.solve_many(_requests(4, "w"))
+    assert {r["by"] for r in results} == {"/a", "/b"}
+
+
 def test_alone_a_silent_service_ends_the_batch_with_solver_unavailable():
     from contact_planner.core.solver_interface import SolverUnavailable
     node = _FakeNode(["/a"], behaviour={"/a": "silent"})
-    solver = _solver(node)
+    solver = _solver(node, health_timeout_s=5.0)
     started = time.monotonic()
     with pytest.raises(SolverUnavailable) as info:
         solver.solve_many(_requests(2))
-    assert time.monotonic() - started < 2.0
+    assert time.monotonic() - started < 10.0
     assert "/a timed out after 0.5 s" in str(info.value)
-    # quarantined, it is still tried when it is the only one: once it answers, all is well
+    # suspect, it is asked for its health when it is the only one: once it answers, all is well
     node.behaviour["/a"] = "answer"
     assert all(r["by"] == "/a" for r in solver.solve_many(_requests(2, "t")))
-    assert solver.quarantined() == {}
+    assert solver.suspects() == {}
 
 
 def test_cancel_abandons_the_batch_at_once_and_keeps_the_load_counted():
@@ -292,7 +422,7 @@ def test_cancel_abandons_the_batch_at_once_and_keeps_the_load_counted():
     assert solver.load() == {"/a": 1, "/b": 1}  # the abandoned calls still occupy both
     node.behaviour["/b"] = "answer"
     # /b's abandoned call answers late: its load is released, /a stays busy
-    node.clients["/b"]._answer(node.clients["/b"].pending[0],
+    node.clients["/b"]._answer(node.clients["/b"].pending[0][0],
                                _request_text({"request_id": "late"}))
     node.delay = 0.01
     results = solver.solve_many(_requests(2, "u"))
@@ -343,3 +473,58 @@ def test_search_answers_cancelled_with_partial_statistics():
     assert plan["statistics"]["postures_solved"] == 1  # the root; the batch is not counted
     assert plan["statistics"]["nodes_expanded"] == 1
     assert [e["kind"] for e in events][-2:] == ["cancelled", "finished"]
+
+
+# --------------------------------------------------------------------------------------------
+# The posture generator's admission: one solving, max_queued waiting, BUSY beyond
+# --------------------------------------------------------------------------------------------
+def test_solve_queue_takes_one_plus_max_queued_and_refuses_the_rest_at_once():
+    from posture_generator.service_core import BUSY, SolveQueue
+    gate, order = threading.Event(), []
+
+    def solve(text):
+        gate.wait(10)
+        order.append(json.loads(text)["request_id"])
+        return True, "", "status solved", text
+
+    queue = SolveQueue(solve, max_queued=2)
+    outcomes = {}
+    done = threading.Semaphore(0)
+    refused = []
+    for i in range(6):
+        text = json.dumps({"request_id": f"q{i}"})
+        try:
+            queue.submit(text, lambda outcome, i=i: (outcomes.__setitem__(i, outcome),
+                                                     done.release()))
+        except RequestError as exc:
+            refused.append((i, exc.code, exc.message))
+    deadline = time.monotonic() + 5
+    while queue.status()["solving"] != "q0" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    status = queue.status()
+    assert status["solving"] == "q0" and status["queued"] == ["q1", "q2"]
+    assert status["max_queued"] == 2 and status["busy"] == 3
+    assert [i for i, _code, _msg in refused] == [3, 4, 5]
+    assert all(code == BUSY and "max_queued_requests = 2" in msg for _i, code, msg in refused)
+    gate.set()
+    for _ in range(3):
+        assert done.acquire(timeout=10)
+    assert order == ["q0", "q1", "q2"] and sorted(outcomes) == [0, 1, 2]
+    assert queue.status()["answered"] == 3 and queue.status()["solving"] == ""
+    queue.stop()
+
+
+def test_solve_queue_answers_even_when_the_solver_raises():
+    from posture_generator.service_core import SolveQueue
+
+    def solve(_text):
+        raise RuntimeError("boom")
+
+    queue = SolveQueue(solve, max_queued=0)
+    got = []
+    ready = threading.Event()
+    queue.submit("{}", lambda outcome: (got.append(outcome), ready.set()))
+    assert ready.wait(10)
+    success, code, message, _ = got[0]
+    assert not success and code == "INTERNAL_ERROR" and "boom" in message
+    queue.stop()
