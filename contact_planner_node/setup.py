@@ -40,6 +40,7 @@ setup(
             'contact_planner_node = contact_planner.contact_planner_node:main',
             'replay = contact_planner.replay:main',
             'render = contact_planner.render:main',
+            'recover_bag = contact_planner.recording.recover:main',
         ],
     },
 )

@@ -2,8 +2,13 @@
 
 The node publishes, for each planning request, its events and plan (JSON), every posture result
 it receives (JSON), and each solved posture as markers and joint states; a `PlanSession` does
-both the publishing and the recording, so the bag holds exactly what was published, in order,
-with the same time stamps.
+both the publishing and the recording, so the bag holds exactly what was published, with the
+same time stamps (per topic in the same order; across topics, drawings may come later than the
+text they draw, see PlanSession). The plan comes last, once its bag is finished.
+
+Recording faults never stop a plan: a bag that cannot be created, or whose writing fails (a
+full disk, a directory made read-only), is removed, and the plan's ``recording`` says why
+(``{"path": null, "error": ...}``); everything is still published.
 """
 from __future__ import annotations
 
@@ -17,11 +22,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from .recording import PlanRecorder, topics
+from .recording import PlanRecorder, check_directory, is_finished, topics
 from .recording.topics import rclpy_qos
 from .visualization import PostureVisualizer
 
-CLOSE_TIMEOUT_S = 30.0   # a session's sender has this long to drain when its plan ends
+CLOSE_TIMEOUT_S = 30.0   # a session's threads have this long to drain at shutdown
+PLAN_SENT_TIMEOUT_S = 30.0  # the plan's answer waits this long for the plan to be sent
 DRAWINGS_KEPT = 64       # drawings of solved postures kept for the plan's end to reuse
 
 # publisher name (private to the node) -> (message class, type name, QoS)
@@ -47,6 +53,26 @@ class PlanOutputs:
                            for name, (cls, _type, qos) in STREAMS.items()}
         self._sessions: set[PlanSession] = set()
         self._lock = threading.Lock()
+        if self.record:
+            self.check_recording_dir()
+
+    def check_recording_dir(self):
+        """Say at start-up what a plan would otherwise find out: that recording_dir cannot
+        hold bags, or holds bags a killed planner left unfinished."""
+        log = self.node.get_logger()
+        why = check_directory(self.recording_dir)
+        if why is not None:
+            log.warning(f"recording_dir {self.recording_dir} {why}: plans will be answered "
+                        "without a bag, their recording.error saying why (set the parameter "
+                        "recording_dir to a writable directory, or record to false)")
+            return
+        unfinished = [p.name for p in sorted(self.recording_dir.glob("*.mcap"))
+                      if not is_finished(p)]
+        if unfinished:
+            log.warning(f"recording_dir {self.recording_dir} holds {len(unfinished)} bag(s) "
+                        f"never finished (a planner killed while planning), e.g. "
+                        f"{unfinished[0]}: `python -m contact_planner.recording.recover <bag>` "
+                        "writes a finished copy")
 
     def open(self, request_id: str) -> "PlanSession":
         session = PlanSession(self, request_id)
@@ -58,39 +84,67 @@ class PlanOutputs:
         with self._lock:
             self._sessions.discard(session)
 
-    def close_all(self):
+    def close_all(self, timeout: float = CLOSE_TIMEOUT_S):
         """Finish every open bag (shutdown: SIGINT / SIGTERM)."""
         with self._lock:
             sessions = list(self._sessions)
         for session in sessions:
             session.close()
+        for session in sessions:
+            session.wait_closed(timeout)
 
 
 class PlanSession:
     """Publishes and records the output of one planning request.
 
-    The search hands its output over and goes on: one thread of the session's own serialises,
-    draws, publishes and records it, in the order given. Drawing and recording a solved posture
-    takes tens of milliseconds, which the next posture solve need not wait for. `close` returns
-    once everything handed over is published and the bag is finished.
+    The search hands its output over and goes on: two threads of the session's own publish and
+    record it, in the order given. The *sender* takes the text (events, posture results: cheap,
+    so that listeners get each step at once); the *drawer* takes the drawings of solved
+    postures (markers and joint states, tens of milliseconds each), which the sender hands it.
+    The plan goes last: when the text before it is out, the drawer draws the plan's postures,
+    records the plan, finishes the bag, then publishes the plan with a ``recording`` that says
+    how the bag ended; :meth:`plan` returns then, so the planner answers with a finished bag
+    (or the reason there is none).
     """
 
     def __init__(self, outputs: PlanOutputs, request_id: str):
         self.outputs = outputs
+        self.request_id = request_id
         self.recorder = None
+        self.recording_error = None  # why the request has no bag
+        self._failure = threading.Lock()
         if outputs.record:
-            self.recorder = PlanRecorder(outputs.recording_dir, request_id or "plan")
+            try:
+                self.recorder = PlanRecorder(outputs.recording_dir, request_id or "plan")
+            except OSError as exc:
+                self._recording_failed(f"cannot create a bag in recording_dir "
+                                       f"{outputs.recording_dir}: {type(exc).__name__}: {exc}")
         self._solved = 0
         self._drawings = {}   # id(result) -> (result, (markers, joint states)), newest last
-        self._outbox = queue.SimpleQueue()
-        self._sender = threading.Thread(target=self._send_all, name=f"plan-output-{request_id}",
-                                        daemon=True)
+        self._outbox = queue.SimpleQueue()   # for the sender: text
+        self._drawbox = queue.SimpleQueue()  # for the drawer: drawings
+        self._plan_sent = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send_all, args=(self._outbox,),
+                                        name=f"plan-output-{request_id}", daemon=True)
+        self._drawer = threading.Thread(target=self._send_all, args=(self._drawbox,),
+                                        name=f"plan-drawing-{request_id}", daemon=True)
         self._sender.start()
+        self._drawer.start()
         self._closed = False
 
     @property
     def path(self):
-        return str(self.recorder.path) if self.recorder is not None else None
+        recorder = self.recorder
+        return str(recorder.path) if recorder is not None else None
+
+    def recording(self):
+        """The plan's ``recording``: None (recording off), {"path"}, or {"path": None,
+        "error"} when the bag could not be written."""
+        if not self.outputs.record:
+            return None
+        if self.recording_error is not None:
+            return {"path": None, "error": self.recording_error}
+        return {"path": self.path}
 
     # --- what the plan produces (called by the search; queued for the sender thread) -----------
     # The JSON text is made here, in the caller's thread: a message says what the dict held
@@ -103,57 +157,93 @@ class PlanSession:
         texts = [json.dumps(result, allow_nan=False) for result in results]
         self._outbox.put((self._results, list(zip(results, texts))))
 
-    def plan(self, plan: dict):
-        """The final plan, then each of its postures drawn in order (the last one stays)."""
-        self._outbox.put((self._plan, (plan, json.dumps(plan, allow_nan=False))))
+    def plan(self, plan: dict, timeout: float = PLAN_SENT_TIMEOUT_S) -> dict:
+        """Send the final plan, after each of its postures drawn in order (the last one stays)
+        and the bag finished. Returns the plan as sent, its ``recording`` filled in (or after
+        `timeout`: the plan as given)."""
+        json.dumps(plan, allow_nan=False)  # a value JSON cannot hold fails the caller
+        self._outbox.put((self._drawbox.put, (self._plan, plan)))  # after the text before it
+        try:
+            return self._plan_sent.get(timeout=timeout)
+        except queue.Empty:
+            self.outputs.node.get_logger().error(
+                f"plan {self.request_id}: not sent within {timeout:g} s; answering it anyway")
+            plan["recording"] = self.recording()
+            return plan
 
     def close(self):
-        """Send what is queued, then finish the bag (once; shutdown may call it again)."""
+        """Let the threads send what is queued, then finish the bag (if :meth:`plan` has not);
+        returns at once (once; shutdown may call it again)."""
         if not self._closed:
             self._closed = True
-            self._outbox.put(None)
-            self._sender.join(timeout=CLOSE_TIMEOUT_S)
-            if self._sender.is_alive():
-                self.outputs.node.get_logger().error(
-                    f"plan output still sending after {CLOSE_TIMEOUT_S} s; closing the bag")
-        if self.recorder is not None:
-            self.recorder.close()
-        self.outputs.forget(self)
+            self._outbox.put(None)  # the sender then closes the drawer's queue
 
-    # --- the sender thread ---------------------------------------------------------------------
-    def _send_all(self):
+    def wait_closed(self, timeout: float = CLOSE_TIMEOUT_S) -> bool:
+        """Wait until everything is sent and the bag finished (shutdown); False on timeout
+        (the bag is then finished as it is)."""
+        self.close()
+        self._sender.join(timeout)
+        self._drawer.join(timeout)
+        if self._drawer.is_alive():
+            self.outputs.node.get_logger().error(
+                f"plan output still sending after {timeout:g} s; closing the bag")
+            self._finish_bag()
+        return not self._drawer.is_alive()
+
+    # --- the sender and drawer threads ---------------------------------------------------------
+    def _send_all(self, box):
         while True:
-            task = self._outbox.get()
+            task = box.get()
             if task is None:
-                return
+                break
             handler, item = task
             try:
                 handler(item)
             except Exception as exc:  # output must never stop the plan, nor this thread
                 self.outputs.node.get_logger().error(f"plan output failed: {exc!r}")
+        if box is self._outbox:
+            self._drawbox.put(None)
+        else:
+            self._finish_bag()
+            self.outputs.forget(self)
 
     def _event(self, item):
         kind, text = item
         self._send("events", _string(text))
-        if kind in ("child_solved", "node_expanded", "finished") and self.recorder:
-            self.recorder.flush()  # one chunk per search step: a crash loses at most one step
+        if kind in ("child_solved", "node_expanded", "finished"):
+            self._flush()  # one chunk per search step: a crash loses at most one step
 
     def _results(self, results):
         for result, text in results:
             self._send("posture_results", _string(text))
             if result.get("status") == "solved":
                 self._solved += 1
-                self._draw(result, f"solved {{{','.join(result.get('contact_ids', []))}}}")
+                caption = f"solved {{{','.join(result.get('contact_ids', []))}}}"
+                self._drawbox.put((self._draw, (result, caption)))
 
-    def _plan(self, item):
-        plan, text = item
-        self._send("plan", _string(text))
-        for index, posture in enumerate(plan.get("postures", []), start=1):
-            self._draw(posture["result"],
-                       f"{index}: {{{','.join(posture['contacts'])}}} {posture.get('transition') or 'start'}")
+    def _plan(self, plan):
+        """(drawer) The plan's postures drawn, the plan recorded, the bag finished, then the
+        plan published with a ``recording`` that says how that went: the bag, when it exists,
+        holds what subscribers got."""
+        try:
+            for index, posture in enumerate(plan.get("postures", []), start=1):
+                caption = (f"{index}: {{{','.join(posture['contacts'])}}} "
+                           f"{posture.get('transition') or 'start'}")
+                self._draw((posture["result"], caption))
+            plan["recording"] = self.recording()
+            data = serialize_message(_string(json.dumps(plan, allow_nan=False)))
+            self._record("plan", data, self.outputs.node.get_clock().now().nanoseconds)
+            self._finish_bag()
+            if plan["recording"] != self.recording():  # the bag failed meanwhile
+                plan["recording"] = self.recording()
+                data = serialize_message(_string(json.dumps(plan, allow_nan=False)))
+            self._publish("plan", data)
+        finally:
+            self._plan_sent.put(plan)  # the answer never waits for a failed send
 
     # --- plumbing ------------------------------------------------------------------------------
-    def _draw(self, result, caption):
+    def _draw(self, item):
+        result, caption = item
         node, visualizer = self.outputs.node, self.outputs.visualizer
         stamp = node.get_clock().now()
         try:
@@ -185,21 +275,63 @@ class PlanSession:
             del self._drawings[next(iter(self._drawings))]   # the oldest
 
     def _send(self, stream: str, msg):
-        publisher = self.outputs.publishers[stream]
         time_ns = self.outputs.node.get_clock().now().nanoseconds
         # Serialised once, for the publisher and the bag alike: converting a posture's marker
         # array to CDR takes about 9 ms, and publishing the message object would do it again.
         data = serialize_message(msg)
+        self._publish(stream, data)
+        self._record(stream, data, time_ns)
+
+    def _publish(self, stream: str, data: bytes):
         try:
-            publisher.publish(data)
+            self.outputs.publishers[stream].publish(data)
         except Exception:  # the context is shutting down; the bag still gets the message
             pass
-        if self.recorder is not None and not self.recorder.closed:
-            _cls, type_name, qos = STREAMS[stream]
+
+    def _record(self, stream: str, data: bytes, time_ns: int):
+        recorder = self.recorder
+        if recorder is None or recorder.closed:
+            return
+        _cls, type_name, qos = STREAMS[stream]
+        try:
+            recorder.record(self.outputs.publishers[stream].topic_name, type_name, data, qos,
+                            time_ns)
+        except ValueError:  # closed meanwhile (shutdown)
+            pass
+        except OSError as exc:
+            self._write_failed(recorder, exc)
+
+    def _flush(self):
+        recorder = self.recorder
+        if recorder is not None:
             try:
-                self.recorder.record(publisher.topic_name, type_name, data, qos, time_ns)
-            except ValueError:  # closed meanwhile (shutdown)
-                pass
+                recorder.flush()
+            except OSError as exc:
+                self._write_failed(recorder, exc)
+
+    def _finish_bag(self):
+        recorder = self.recorder
+        if recorder is None:
+            return
+        try:
+            recorder.close()
+        except OSError as exc:
+            self._write_failed(recorder, exc)
+
+    def _write_failed(self, recorder, exc):
+        self._recording_failed(f"writing {recorder.path} failed: {type(exc).__name__}: {exc}; "
+                               "the unfinished bag was removed", recorder)
+
+    def _recording_failed(self, why, recorder=None):
+        """No bag for this request: say why (once), remove what was written."""
+        with self._failure:
+            if self.recording_error is not None:
+                return
+            self.recording_error = why
+            self.recorder = None
+        if recorder is not None:
+            recorder.discard()
+        self.outputs.node.get_logger().warning(f"plan {self.request_id}: not recorded: {why}")
 
 
 class RecordingSolver:

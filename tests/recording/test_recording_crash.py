@@ -156,3 +156,47 @@ def test_a_signal_handler_that_closes_and_raises_mid_write_leaves_a_finished_fil
         reader = make_reader(stream)
         assert reader.get_summary().statistics.message_count == 6
     assert [m.msg for m in iter_messages(recorder.path)] == [f"m{i}" for i in range(6)]
+
+
+def test_recover_writes_a_finished_copy_of_a_killed_recorders_bag(tmp_path):
+    """The documented recovery of a SIGKILLed planner's bag: `python -m
+    contact_planner.recording.recover <bag>` writes a copy that indexed readers (mcap's strict
+    reader, rosbags as rosbag2 would) open, with every message of the complete chunks, their
+    times, and the channels' QoS metadata."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from contact_planner.recording import is_finished, recover
+    proc, path = _start(tmp_path, "running")
+    try:
+        _read_until(proc, lambda w: w[0] == "FLUSHED" and int(w[1]) >= 100)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    recovered = _recovered(path)
+    assert not is_finished(path)
+    cli = subprocess.run([sys.executable, "-m", "contact_planner.recording.recover", path],
+                         capture_output=True, text=True, timeout=120)
+    assert cli.returncode == 0, cli.stderr
+    copy = tmp_path / (os.path.basename(path)[:-len(".mcap")] + ".recovered.mcap")
+    assert str(copy) in cli.stdout and is_finished(copy)
+    with open(copy, "rb") as stream:   # strict: summary and footer
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        messages = list(reader.iter_messages())
+    assert summary.statistics.message_count == len(recovered) == len(messages)
+    assert [m.log_time for _s, _c, m in messages] == [1_000_000_000 + i for i in recovered]
+    (channel,) = summary.channels.values()
+    assert "reliability: reliable" in channel.metadata["offered_qos_profiles"]
+    with AnyReader([copy], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as bag:
+        assert bag.message_count == len(recovered)
+    assert [m.msg["seq"] for m in iter_messages(copy)] == recovered
+    # the source is left alone, and a second run never overwrites the copy
+    assert not is_finished(path)
+    again = subprocess.run([sys.executable, "-m", "contact_planner.recording.recover", path],
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 1 and "exists" in again.stderr
+    with pytest.raises(ValueError, match="not an MCAP file"):
+        not_a_bag = tmp_path / "notes.mcap"
+        not_a_bag.write_text("hello")
+        recover(not_a_bag)

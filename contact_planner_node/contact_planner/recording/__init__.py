@@ -12,15 +12,19 @@ Writing (the node)::
         recorder.close()                                      # idempotent; returns the path
 
 Reading: :func:`load_plan`, :func:`load_postures`, :func:`iter_messages` (no rclpy needed).
+A bag that was never finished (a killed planner): :func:`recover` writes a finished copy
+(``recover_bag <file>``).
 """
 from . import topics
 from .definitions import full_definition, type_hash
 from .qos import parse_qos_yaml, qos_profile_yaml
 from .reader import (BagMessage, channels, iter_messages, load_plan, load_plan_file,
                      load_posture_results, load_postures)
-from .writer import PlanRecorder, bag_file_name, sanitize_request_id
+from .recover import recover
+from .writer import (PlanRecorder, bag_file_name, check_directory, is_finished,
+                     sanitize_request_id)
 
 __all__ = ["PlanRecorder", "bag_file_name", "sanitize_request_id", "topics", "full_definition",
            "type_hash", "qos_profile_yaml", "parse_qos_yaml", "BagMessage", "channels",
            "iter_messages", "load_plan", "load_plan_file", "load_postures",
-           "load_posture_results"]
+           "load_posture_results", "recover", "check_directory", "is_finished"]

@@ -148,10 +148,23 @@ def channels(path) -> dict[str, ChannelInfo]:
     return out
 
 
+def _of_stream(path, default_topic, strict):
+    """Messages of one of the planner's streams: `default_topic`, or the same name under
+    another node name (a planner started with ``-r __node:=...``)."""
+    name = default_topic.rsplit("/", 1)[-1]
+    try:
+        known = list(channels(path))
+    except Exception:  # an unfinished file whose start is damaged: read as asked
+        known = [default_topic]
+    wanted = [t for t in known if t == default_topic or t.rsplit("/", 1)[-1] == name]
+    if wanted:
+        yield from iter_messages(path, wanted, strict=strict)
+
+
 def load_plan(path, *, strict: bool = True) -> dict:
-    """The plan (the last message on /contact_planner/plan) as a dict."""
+    """The plan (the last message on /contact_planner/plan, or <node>/plan) as a dict."""
     plan = None
-    for message in iter_messages(path, [_topics.PLAN], strict=strict):
+    for message in _of_stream(path, _topics.PLAN, strict):
         plan = message.msg
     if plan is None:
         raise LookupError(f"{path}: no message on {_topics.PLAN}")
@@ -167,7 +180,7 @@ def load_postures(path, *, strict: bool = True) -> list[dict]:
 
 def load_posture_results(path, *, strict: bool = True) -> list[dict]:
     """Every posture result the planner received (/contact_planner/posture_results), in order."""
-    return [m.msg for m in iter_messages(path, [_topics.POSTURE_RESULTS], strict=strict)]
+    return [m.msg for m in _of_stream(path, _topics.POSTURE_RESULTS, strict)]
 
 
 def load_plan_file(path) -> dict:

@@ -22,7 +22,12 @@ File layout (MCAP, https://mcap.dev/spec):
 
 A file that was not closed (SIGKILL, power cut) has no summary: indexed readers fall back to a
 scan or refuse it; :func:`.reader.iter_messages` with ``strict=False`` (and ``ros2 bag``'s MCAP
-plugin, which scans) read every complete chunk.
+plugin, which scans) read every complete chunk, and :mod:`.recover` (``recover_bag <file>``)
+writes a finished copy of them.
+
+Write failures (a full disk, a directory made read-only): the OSError reaches the caller, and
+:meth:`PlanRecorder.discard` removes the unfinished file, so that no half-written bag is left;
+a recorder that cannot create its file leaves nothing behind either.
 """
 from __future__ import annotations
 
@@ -42,7 +47,8 @@ from . import definitions
 from .cdr import wire_bytes
 from .qos import qos_profile_yaml
 
-__all__ = ["PlanRecorder", "bag_file_name", "sanitize_request_id"]
+__all__ = ["PlanRecorder", "bag_file_name", "sanitize_request_id", "check_directory",
+           "is_finished", "rosbag2_metadata_yaml"]
 
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -65,6 +71,88 @@ def bag_file_name(request_id, when: _dt.datetime | None = None) -> str:
     when = when or _dt.datetime.now(_dt.timezone.utc)
     stamp = when.astimezone(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
     return f"{sanitize_request_id(request_id)}_{stamp}.mcap"
+
+
+def check_directory(directory) -> str | None:
+    """Why `directory` cannot hold bags (it cannot be created, is not a directory, a file
+    cannot be written in it), or None if it can. Creates it if it is missing."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        return "is not a directory"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot be created: {type(exc).__name__}: {exc}"
+    if not directory.is_dir():
+        return "is not a directory"
+    probe = directory / f".write-test-{os.getpid()}-{threading.get_ident()}"
+    try:
+        with open(probe, "wb") as stream:
+            stream.write(b"\0" * 4096)
+            stream.flush()
+            os.fsync(stream.fileno())
+    except OSError as exc:
+        return f"cannot be written: {type(exc).__name__}: {exc}"
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    return None
+
+
+def is_finished(path) -> bool:
+    """True if the file ends with MCAP's closing magic (a finished bag; a killed recorder's
+    file does not)."""
+    magic = b"\x89MCAP0\r\n"
+    try:
+        with open(path, "rb") as stream:
+            stream.seek(0, os.SEEK_END)
+            if stream.tell() < 2 * len(magic):
+                return False
+            stream.seek(-len(magic), os.SEEK_END)
+            return stream.read() == magic
+    except OSError:
+        return False
+
+
+def rosbag2_metadata_yaml(file_name: str, topics: dict, first_time, last_time, request_id: str,
+                          ros_distro: str) -> str:
+    """The ``rosbag2`` metadata record's ``serialized_metadata`` (version 9, as rosbag2's MCAP
+    plugin writes it). ``topics``: topic -> (type name, offered QoS YAML, message count)."""
+    start = first_time or 0
+    duration = (last_time - first_time) if first_time is not None else 0
+    count = sum(n for _type, _qos, n in topics.values())
+    entries = []
+    for topic, (type_name, qos_text, n) in topics.items():
+        entries.append({
+            "topic_metadata": {
+                "name": topic, "type": type_name, "serialization_format": MESSAGE_ENCODING,
+                "offered_qos_profiles":
+                    (yaml.load(qos_text, Loader=_LOADER) or []) if qos_text else [],
+                "type_description_hash": definitions.type_hash(type_name),
+            },
+            "message_count": n,
+        })
+    metadata = {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "relative_file_paths": [file_name],
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": entries,
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [{"path": file_name,
+                   "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration},
+                   "message_count": count}],
+        "custom_data": {"request_id": request_id},
+        "ros_distro": ros_distro,
+    }
+    return yaml.dump(metadata, Dumper=_DUMPER, default_flow_style=False,
+                     sort_keys=False).strip()
 
 
 class _ChunkWriter(Writer):
@@ -105,8 +193,12 @@ class PlanRecorder:
             self._stream, chunk_size=2 ** 62,  # chunk ends are decided here, not by size alone
             compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                          "none": CompressionType.NONE}[compression])
-        self._writer.start(profile=PROFILE, library=LIBRARY)
-        self._stream.flush()
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._stream.flush()
+        except OSError:  # e.g. a full disk: no empty file left behind
+            self._remove_file()
+            raise
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str, str]] = {}  # topic -> (id, type, qos yaml)
         self._sequence: dict[int, int] = {}
@@ -157,9 +249,14 @@ class PlanRecorder:
         self._locked_call(self._flush_if_open)
 
     def close(self) -> str:
-        """Finish the file (last chunk, rosbag2 metadata, summary, footer); returns its path."""
+        """Finish the file (last chunk, rosbag2 metadata, summary, footer); returns its path.
+        An OSError (the file could not be finished) leaves the file closed, unfinished."""
         self._locked_call(self._close_locked)
         return str(self.path)
+
+    def discard(self) -> None:
+        """Give the file up after a failed write: close it unfinished and remove it."""
+        self._locked_call(self._discard_locked)
 
     def topics(self) -> dict[str, str]:
         """Topic -> type of what was recorded so far."""
@@ -238,6 +335,22 @@ class PlanRecorder:
                 or now - self._pending_since >= self._flush_interval_s):
             self._flush_locked()
 
+    def _discard_locked(self) -> None:
+        if not self._closed:
+            self._closed = True
+            atexit.unregister(self.close)
+        self._remove_file()
+
+    def _remove_file(self) -> None:
+        try:
+            self._stream.close()  # a buffered write that fails again is of no matter now
+        except OSError:
+            pass
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+
     def _flush_if_open(self) -> None:
         if not self._closed:
             self._flush_locked()
@@ -292,35 +405,7 @@ class PlanRecorder:
             self._stream.close()
 
     def _metadata_yaml(self) -> str:
-        start = self._first_time or 0
-        duration = (self._last_time - self._first_time) if self._first_time is not None else 0
-        topics = []
-        for topic, (_, type_name, qos_text) in self._channels.items():
-            topics.append({
-                "topic_metadata": {
-                    "name": topic, "type": type_name, "serialization_format": MESSAGE_ENCODING,
-                    "offered_qos_profiles":
-                        (yaml.load(qos_text, Loader=_LOADER) or []) if qos_text else [],
-                    "type_description_hash": definitions.type_hash(type_name),
-                },
-                "message_count": self._counts[topic],
-            })
-        metadata = {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "relative_file_paths": [self.path.name],
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": self.message_count,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "files": [{"path": self.path.name,
-                       "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration},
-                       "message_count": self.message_count}],
-            "custom_data": {"request_id": self.request_id},
-            "ros_distro": self._ros_distro,
-        }
-        return yaml.dump(metadata, Dumper=_DUMPER, default_flow_style=False,
-                         sort_keys=False).strip()
+        topics = {topic: (type_name, qos_text, self._counts[topic])
+                  for topic, (_, type_name, qos_text) in self._channels.items()}
+        return rosbag2_metadata_yaml(self.path.name, topics, self._first_time, self._last_time,
+                                     self.request_id, self._ros_distro)
