@@ -501,13 +501,16 @@ def test_nodes_still_serve_after_bad_input(ros_client, bad_input_nodes):
 # The caps are parameters with descriptions and ranges, their defaults in config/params
 # --------------------------------------------------------------------------------------------
 LIMIT_NAMES = ["max_json_depth", "max_entities", "max_links", "max_joints", "max_contacts",
-               "max_collision_pairs", "max_solve_time_s", "max_request_bytes"]
+               "max_collision_pairs", "max_solve_time_s", "max_request_bytes",
+               "service_queue_depth"]
+GENERATOR_ONLY = ["max_queued_requests"]
 PLANNER_ONLY = ["max_plan_time_s", "max_plan_nodes", "max_plan_postures",
                 "max_concurrent_plans", "max_queued_plans", "posture_call_timeout_s",
-                "posture_quarantine_s", "posture_discovery_timeout_s"]
+                "posture_quarantine_s", "posture_discovery_timeout_s",
+                "posture_health_interval_s", "posture_health_timeout_s"]
 
 
-@pytest.mark.parametrize("node, names", [("posture_generator", LIMIT_NAMES),
+@pytest.mark.parametrize("node, names", [("posture_generator", LIMIT_NAMES + GENERATOR_ONLY),
                                          ("contact_planner", LIMIT_NAMES + PLANNER_ONLY)])
 def test_limits_are_described_parameters_with_file_defaults(ros_client, bad_input_nodes, node,
                                                             names):
