@@ -17,9 +17,15 @@ contact_planner:
     # contact_planning_interfaces/srv/SolvePosture on the graph (looked up at each batch).
     posture_services: []
     # Time allowed to one SolvePosture call (s, 0.1..3600); then the request goes elsewhere and
-    # the service is quarantined. Keep it above max_solve_time_s.
+    # the generator is suspect until it answers a health request. Keep it above max_solve_time_s.
     posture_call_timeout_s: 75.0
-    # How long a service that timed out is used only when no other is ready (s, 0..3600).
+    # A generator with a call running this long, or suspect, is asked for its health
+    # (<service>/health) this often (s, 0.05..600).
+    posture_health_interval_s: 1.0
+    # A generator that leaves a health request unanswered this long is suspect: its calls go to
+    # another generator, and it gets no requests until it answers one (s, 0.05..600).
+    posture_health_timeout_s: 3.0
+    # A generator offering no health service is left out this long after a timeout (s, 0..3600).
     posture_quarantine_s: 30.0
     # How long a batch waits for a first posture service (s, 0..600) before solver_error.
     posture_discovery_timeout_s: 10.0
@@ -35,6 +41,10 @@ contact_planner:
     # Plans run at once (1..64) and plans waiting in order for a slot (0..1000); beyond: BUSY.
     max_concurrent_plans: 2
     max_queued_plans: 8
+    # History depth of plan_contacts and cancel (10..100000): it must cover the largest burst of
+    # simultaneous requests (each is answered: a plan, or BUSY); also the depth of the clients
+    # of the posture services.
+    service_queue_depth: 100
     # Node-side caps on a request's budgets (larger ones are clamped, absent ones get the cap;
     # the time budget's default is default_time_limit_s).
     max_plan_time_s: 3600.0     # s, 0.1..86400
@@ -53,5 +63,6 @@ contact_planner:
     # One MCAP bag per planning request with everything the planner published for it
     # (events, plan, posture results, markers, joint states); false: no bag.
     record: true
-    # Where the bags go (<request_id>_<UTC time>.mcap); relative: as for model_dirs.
+    # Where the bags go (<request_id>_<UTC time>.mcap); relative: as for model_dirs. Checked at
+    # start-up; a plan whose bag cannot be written is still answered (its recording.error says why).
     recording_dir: "recordings"

@@ -20,6 +20,13 @@ posture_generator:
     # Service and result topic; "~/" = under the node's name (/posture_generator/solve_posture).
     service_name: "~/solve_posture"
     solutions_topic: "~/solutions"
+    # Requests that may wait behind the one being solved (0..1000, answered in order); a request
+    # beyond is answered at once with error_code BUSY. A queued request's wait counts against its
+    # caller's timeout. The health service <service_name>/health lists them.
+    max_queued_requests: 4
+    # History depth of the services (10..100000): it must cover the largest burst of simultaneous
+    # requests (rclpy's default, 10, dropped the rest of a burst unanswered).
+    service_queue_depth: 100
     # Longest solve (s, 0.01..3600): a request's options.time_limit_s (default 10) above it is
     # clamped; the solver then stops with status time_limit.
     max_solve_time_s: 60.0

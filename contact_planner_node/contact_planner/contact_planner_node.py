@@ -20,10 +20,14 @@ Interfaces (private names; with the default node name):
 
 Recording (parameters record, recording_dir): one MCAP bag per request holding every message
 above published for it (plan_output.py, recording/); the plan's ``recording.path`` says where.
+recording_dir is checked at start-up; a plan whose bag cannot be written is answered as usual,
+its ``recording`` ``{"path": null, "error": ...}``.
 
 Every child posture is solved by a SolvePosture service (posture_client.py), never by the
 library: the services listed in ``posture_services`` or, if it is empty, every SolvePosture
-service on the graph, the children of one expansion in flight at once on as many services.
+service on the graph, the children of one expansion in flight at once on as many services;
+generators that stop answering their health service are left out (posture_health_*), and the
+plan's ``solver_faults`` lists what went wrong.
 
 PlanContacts response: ``success`` is True iff the request was valid and the search ran to a
 status; the plan's ``status`` (goal_reached, no_plan, budget_exhausted, cancelled,
@@ -32,8 +36,9 @@ SolvePosture (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE, UNKNOWN_SCENARIO, UNKN
 UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_LINK, SURFACE_REUSED, CONTRADICTORY_POSTURE,
 PATH_NOT_ALLOWED, INVALID_MODEL, INVALID_SCENARIO, REQUEST_TOO_LARGE, PROBLEM_TOO_LARGE,
 INTERNAL_ERROR), REQUEST_ID_IN_USE (a plan with that request_id is running or queued) or BUSY
-(max_concurrent_plans are running and max_queued_plans are waiting); ``message`` names the
-field, ``plan_json`` is empty.
+(max_concurrent_plans are running and max_queued_plans are waiting: every request beyond is
+answered so, none is left unanswered; the services keep a history of service_queue_depth
+requests for a burst); ``message`` names the field, ``plan_json`` is empty.
 
 Threads: plans run in worker threads of their own (planning_service.PlanQueue: at most
 max_concurrent_plans at once, the next max_queued_plans waiting in order). The PlanContacts

@@ -25,7 +25,8 @@ that
   it out until it answers: a dead generator costs one health timeout, not a call timeout per
   batch;
 * a request that the generator, alive, does not hold in two answers in a row (the request or its
-  response was lost on the way) is sent again at once rather than after the call timeout.
+  response was lost on the way) is sent again at once rather than after the call timeout (a
+  generator that loses ``_MAX_LOSSES`` requests of a batch is left out of the batch).
 
 A generator offering no health service is still used; after a timeout it is left out for
 ``quarantine_s`` instead.

@@ -17,8 +17,8 @@ posture result (msgs_schemas/schemas/posture_result.schema.json) is in ``result_
 refused; ``error_code`` is a stable code (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
 UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT, UNKNOWN_LINK,
 SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO, REQUEST_TOO_LARGE,
-PROBLEM_TOO_LARGE, CONTRADICTORY_POSTURE, INTERNAL_ERROR) and ``message`` starts with the
-offending field. See service_core.py.
+PROBLEM_TOO_LARGE, CONTRADICTORY_POSTURE, INTERNAL_ERROR, or BUSY: see Admission) and
+``message`` starts with the offending field. See service_core.py.
 
 Parameters (all read once at start-up, hence read-only): model_dirs, scenario_dirs (relative
 entries are resolved against $CONTACT_PLANNING_ROOT, else the repository the package runs from,
