@@ -235,12 +235,13 @@ def _health(ros_client, generator):
 
 
 def _stop_while_solving(ros_client, generator, process, timeout=120.0):
-    """SIGSTOP the generator as soon as its health says it is solving a request of the plan
-    that has just begun; returns that request_id."""
+    """SIGSTOP the generator while its health says it is in the middle of a solve (running
+    for 20 to 250 ms: not one refused at once, such as a contact set out of reach, which takes
+    about 10 ms, and most likely not about to end); returns that request_id."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         status = _health(ros_client, generator)
-        if status.solving and status.solving_for_s < 0.1:
+        if status.solving and 0.02 <= status.solving_for_s < 0.25:
             process.signal_group(signal.SIGSTOP)
             return status.solving
     raise TimeoutError(f"{generator} was never seen starting a solve")
@@ -248,7 +249,7 @@ FROZEN_PARAMS = {**PLANNER_PARAMS, "max_solve_time_s": 3.0, "posture_call_timeou
 
 
 @pytest.mark.parametrize("generators", [
-    2, pytest.param(1, marks=pytest.mark.xfail(strict=False, reason=(
+    2, pytest.param(1, marks=pytest.mark.xfail(strict=False, raises=AssertionError, reason=(
         "issue 13 (the lead's verdict work): alone, the frozen generator's solve comes back "
         "`time_limit` after FREEZE_S of wall time, and the search still counts that as "
         "infeasible; it passes once time_limit is retried and the time limit counts CPU time")))])
@@ -268,11 +269,14 @@ def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan
         time.sleep(FREEZE_S)  # the fault itself: the process is stopped this long
     finally:
         gens[0].signal_group(signal.SIGCONT)
-    # the freeze hit a solve in the middle: right after, the generator is still on it
-    assert _health(ros_client, names[0]).solving == frozen
     response, plan_dict = call.wait(FREEZE_S + 60.0 + MARGIN + 120)
     assert response.success, response.message
     validate_json(plan_dict, "plan")
     assert plan_dict["status"] == "goal_reached", plan_dict["message"]
     assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
+    if generators == 2:  # the frozen solve was sent to the other generator
+        victim = f"/{names[0]}/solve_posture"
+        assert any(f["service"] == victim and f["request_id"] == frozen
+                   and f["fault"] in ("not_answering", "timed_out")
+                   for f in plan_dict.get("solver_faults", [])), plan_dict.get("solver_faults")
     ros_client.unsubscribe(events)
