@@ -234,17 +234,22 @@ def _health(ros_client, generator):
                            GeneratorHealth.Request(), timeout=10.0)
 
 
-def _stop_while_solving(ros_client, generator, process, timeout=120.0):
+def _stop_while_solving(ros_client, generator, process, call, timeout=120.0):
     """SIGSTOP the generator while its health says it is in the middle of a solve (running
     for 20 to 250 ms: not one refused at once, such as a contact set out of reach, which takes
-    about 10 ms, and most likely not about to end); returns that request_id."""
+    about 10 ms, and most likely not about to end); returns that request_id, or None if the
+    plan ended first."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not call.done():
         status = _health(ros_client, generator)
         if status.solving and 0.02 <= status.solving_for_s < 0.25:
             process.signal_group(signal.SIGSTOP)
             return status.solving
-    raise TimeoutError(f"{generator} was never seen starting a solve")
+    if call.done():
+        return None
+    raise TimeoutError(f"{generator} was never seen in the middle of a solve")
+
+
 FROZEN_PARAMS = {**PLANNER_PARAMS, "max_solve_time_s": 3.0, "posture_call_timeout_s": 60.0}
 
 
@@ -260,11 +265,15 @@ def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan
     gens, planner = nodes(generators=names, planner=planner_name, planner_overrides={
         **FROZEN_PARAMS, "posture_services": [f"/{n}/solve_posture" for n in names]})
     events = _subscribe(ros_client, planner_name)
-    rid = f"frozen-{generators}"
-    call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
-    events.wait_for(_expanding(rid), timeout=120)
-    frozen = _stop_while_solving(ros_client, names[0], gens[0])
+    for attempt in range(5):  # until the freeze lands in a solve before the plan has ended
+        rid = f"frozen-{generators}-{attempt}"
+        call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
+                        {"scenario": S2, "strategy": "greedy", "request_id": rid})
+        events.wait_for(_expanding(rid), timeout=120)
+        frozen = _stop_while_solving(ros_client, names[0], gens[0], call)
+        if frozen is not None:
+            break
+    assert frozen is not None, "every plan ended before a solve could be frozen"
     try:
         time.sleep(FREEZE_S)  # the fault itself: the process is stopped this long
     finally:
