@@ -42,6 +42,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/PlanContacts.srv"
   "srv/CancelPlan.srv"
   "srv/GeneratorHealth.srv"
+  "srv/PlanMotion.srv"
   DEPENDENCIES ${interface_deps}
 )
 

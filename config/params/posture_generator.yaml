@@ -22,7 +22,8 @@ posture_generator:
     solutions_topic: "~/solutions"
     # Requests that may wait behind the one being solved (0..1000, answered in order); a request
     # beyond is answered at once with error_code BUSY. A queued request's wait counts against its
-    # caller's timeout. The health service <service_name>/health lists them.
+    # caller's timeout; PlanMotion requests (~/plan_motion) wait in the same line. The health
+    # service <service_name>/health lists them.
     max_queued_requests: 4
     # History depth of the services (10..100000): it must cover the largest burst of simultaneous
     # requests (rclpy's default, 10, dropped the rest of a burst unanswered).

@@ -1,7 +1,8 @@
 """What a plan sends out: topics while it plans and at its end, and the MCAP bag of the request.
 
 The node publishes, for each planning request, its events and plan (JSON), every posture result
-it receives (JSON), and each solved posture as markers and joint states; a `PlanSession` does
+it receives (JSON), each solved posture as markers and joint states, and at the plan's end its
+motions (trajectories and the free bodies' paths); a `PlanSession` does
 both the publishing and the recording, so the bag holds exactly what was published, with the
 same time stamps (per topic in the same order; across topics, drawings may come later than the
 text they draw, see PlanSession). The plan comes last, once its bag is finished.
@@ -20,8 +21,10 @@ from pathlib import Path
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from . import motion_output
 from .recording import PlanRecorder, check_directory, is_finished, topics
 from .recording.topics import rclpy_qos
 from .visualization import PostureVisualizer
@@ -38,6 +41,10 @@ STREAMS = {
     # deeper than the module's defaults: the end of a plan draws all its postures at once
     "markers": (MarkerArray, topics.MARKER_ARRAY, dict(topics.MARKERS_QOS, depth=100)),
     "joint_states": (JointState, topics.JOINT_STATE, dict(topics.JOINT_STATES_QOS, depth=100)),
+    # the plan's motions, at its end: a JointTrajectory per robot and transition, and the free
+    # bodies' paths as markers (motion_output.py)
+    "trajectories": (JointTrajectory, topics.JOINT_TRAJECTORY, topics.TRAJECTORIES_QOS),
+    "motion_markers": (MarkerArray, topics.MARKER_ARRAY, topics.MOTION_MARKERS_QOS),
 }
 
 
@@ -102,7 +109,7 @@ class PlanSession:
     so that listeners get each step at once); the *drawer* takes the drawings of solved
     postures (markers and joint states, tens of milliseconds each), which the sender hands it.
     The plan goes last: when the text before it is out, the drawer draws the plan's postures,
-    records the plan, finishes the bag, then publishes the plan with a ``recording`` that says
+    sends its motions, records the plan, finishes the bag, then publishes the plan with a ``recording`` that says
     how the bag ended; :meth:`plan` returns then, so the planner answers with a finished bag
     (or the reason there is none).
     """
@@ -222,14 +229,15 @@ class PlanSession:
                 self._drawbox.put((self._draw, (result, caption)))
 
     def _plan(self, plan):
-        """(drawer) The plan's postures drawn, the plan recorded, the bag finished, then the
-        plan published with a ``recording`` that says how that went: the bag, when it exists,
-        holds what subscribers got."""
+        """(drawer) The plan's postures drawn and its motions sent, the plan recorded, the bag
+        finished, then the plan published with a ``recording`` that says how that went: the
+        bag, when it exists, holds what subscribers got."""
         try:
             for index, posture in enumerate(plan.get("postures", []), start=1):
                 caption = (f"{index}: {{{','.join(posture['contacts'])}}} "
                            f"{posture.get('transition') or 'start'}")
                 self._draw((posture["result"], caption))
+            self._motions(plan)
             plan["recording"] = self.recording()
             data = serialize_message(_string(json.dumps(plan, allow_nan=False)))
             self._record("plan", data, self.outputs.node.get_clock().now().nanoseconds)
@@ -240,6 +248,20 @@ class PlanSession:
             self._publish("plan", data)
         finally:
             self._plan_sent.put(plan)  # the answer never waits for a failed send
+
+    def _motions(self, plan):
+        """Each transition's trajectories (one per robot) and the free bodies' paths."""
+        try:
+            trajectories = motion_output.joint_trajectories(plan)
+            markers = motion_output.object_path_markers(
+                plan, stamp=self.outputs.node.get_clock().now().to_msg())
+        except Exception as exc:  # a malformed motion must not stop the plan's output
+            self.outputs.node.get_logger().warning(f"cannot publish the plan's motions: {exc!r}")
+            return
+        for message in trajectories:
+            self._send("trajectories", message)
+        if trajectories:
+            self._send("motion_markers", markers)
 
     # --- plumbing ------------------------------------------------------------------------------
     def _draw(self, item):

@@ -5,15 +5,17 @@
     ros2 run posture_generator posture_generator_node --ros-args --params-file ...
 
 Offers ``~/solve_posture`` (contact_planning_interfaces/srv/SolvePosture; with the default node
-name: /posture_generator/solve_posture) and publishes every result on ``~/solutions``
+name: /posture_generator/solve_posture), ``~/plan_motion`` (contact_planning_interfaces/srv/
+PlanMotion: the motion between two given postures, docs/contracts.md "Motions") and publishes every result on ``~/solutions``
 (std_msgs/String, JSON; /posture_generator/solutions). Both names are private, so a second
 instance started with ``-r __node:=posture_generator_2`` serves /posture_generator_2/solve_posture
 (the ``service_name`` / ``solutions_topic`` parameters and ordinary remapping also work).
 
 Response: ``success`` is True iff the request was valid and was solved to a status: the
 posture result (msgs_schemas/schemas/posture_result.schema.json) is in ``result_json`` and its
-``status`` says whether the posture is feasible (``solved``) or not (``infeasible``,
-``iteration_limit``, ``time_limit``, ``solver_error``). ``success`` False: the request was
+``status`` says whether the posture is feasible (``solved``) or not (``unreachable``,
+``infeasible``, ``not_found``, ``time_limit``, ``solver_error``; docs/contracts.md), and
+``message`` why not. ``success`` False: the request was
 refused; ``error_code`` is a stable code (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
 UNKNOWN_SCENARIO, UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_CONTACT, UNKNOWN_JOINT, UNKNOWN_LINK,
 SURFACE_REUSED, INVALID_MODEL, PATH_NOT_ALLOWED, INVALID_SCENARIO, REQUEST_TOO_LARGE,
@@ -32,7 +34,8 @@ generator is one CPU's worth of solving, and more generator processes are how th
 more (README, "Limits and faults"). The service callback is a coroutine that hands the request
 to that thread and awaits its outcome, so the executor takes every request as soon as it
 arrives: up to ``max_queued_requests`` wait in order behind the one being solved, and any
-request beyond is answered at once with ``success`` False and ``error_code`` BUSY. The service's
+request beyond is answered at once with ``success`` False and ``error_code`` BUSY (PlanMotion
+requests wait in the same line, and are refused BUSY alike). The service's
 history (``service_queue_depth``, KEEP_LAST) only has to hold the requests that arrive between
 two takes of the executor; rclpy's default of 10 dropped requests of a burst unanswered.
 
@@ -60,7 +63,7 @@ from std_msgs.msg import String
 
 from rclpy.task import Future
 
-from contact_planning_interfaces.srv import GeneratorHealth, SolvePosture
+from contact_planning_interfaces.srv import GeneratorHealth, PlanMotion, SolvePosture
 
 from .core import RequestError
 from .core.limits import Limits
@@ -187,9 +190,16 @@ class PostureGeneratorNode(Node):
         self._health = self.create_service(GeneratorHealth, f"{self._service.service_name}/health",
                                            self._on_health, qos_profile=service_qos(depth),
                                            callback_group=group)
+        # a motion between any two postures of a scenario (docs/contracts.md, "Motions"); it
+        # waits in the solver's line like a posture request (the core solves one at a time)
+        self._motion_service = self.create_service(PlanMotion, "~/plan_motion",
+                                                   self._on_motion_request,
+                                                   qos_profile=service_qos(depth),
+                                                   callback_group=group)
         self.get_logger().info(
             f"serving {self._service.service_name} (one solving, {max_queued} waiting, then "
-            f"BUSY) and {self._health.service_name}, publishing {self._publisher.topic_name}; "
+            f"BUSY), {self._motion_service.service_name} and {self._health.service_name}, "
+            f"publishing {self._publisher.topic_name}; "
             f"models {self.model_dirs}, scenarios {self.scenario_dirs} "
             f"({', '.join(self.core.library.scenario_names()) or 'none found'})")
 
@@ -197,20 +207,21 @@ class PostureGeneratorNode(Node):
     def service_name(self) -> str:
         return self._service.service_name
 
-    async def _on_request(self, request, response):
-        """Hand the request to the solver thread and await its outcome (a coroutine: the
-        executor goes on taking requests); BUSY at once when the node holds all it takes."""
-        started = time.perf_counter()
+    async def _through_solver(self, text, handle=None):
+        """Hand a request to the solver thread and await its outcome (success, error_code,
+        message, json) (a coroutine: the executor goes on taking requests); BUSY at once when
+        the node holds all it takes."""
         done = Future(executor=self.executor)
         done.add_done_callback(lambda _f: None)  # completing it wakes the executor
         try:
-            self.solver.submit(request.problem_json, done.set_result)
+            self.solver.submit(text, done.set_result, handle)
         except RequestError as exc:
-            response.success, response.error_code = False, exc.code
-            response.message, response.result_json = error_message(exc), ""
-            self.get_logger().warning(f"request refused: {exc.code}: {response.message}")
-            return response
-        success, code, message, result_json = await done
+            return False, exc.code, error_message(exc), ""
+        return await done
+
+    async def _on_request(self, request, response):
+        started = time.perf_counter()
+        success, code, message, result_json = await self._through_solver(request.problem_json)
         response.success = success
         response.error_code = code
         response.message = message
@@ -233,6 +244,15 @@ class PostureGeneratorNode(Node):
         response.solving, response.solving_for_s = status["solving"], status["solving_for_s"]
         response.queued, response.max_queued = status["queued"], status["max_queued"]
         response.answered, response.busy = status["answered"], status["busy"]
+        return response
+
+    async def _on_motion_request(self, request, response):
+        success, code, message, motion_json = await self._through_solver(
+            request.request_json, self.core.handle_motion)
+        response.success, response.error_code = success, code
+        response.message, response.motion_json = message, motion_json
+        if not success:
+            self.get_logger().warning(f"motion request refused: {code}: {message}")
         return response
 
     def _publish_pending(self):

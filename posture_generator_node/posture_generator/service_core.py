@@ -7,7 +7,8 @@ Contract of :meth:`PostureService.handle` (the fields of the SolvePosture respon
 
 * ``success`` is True iff the request was valid and the solver ran to a status: the posture
   result is in ``result_json`` and its ``status`` says whether the posture is feasible
-  (``solved``) or not (``infeasible``, ``iteration_limit``, ``time_limit``, ``solver_error``).
+  (``solved``) or not (``unreachable``, ``infeasible``, ``not_found``, ``time_limit``,
+  ``solver_error``), and its ``message`` why not.
   ``error_code`` is then empty.
 * ``success`` is False when the request was refused or the node failed: ``error_code`` is one of
   the codes of ``posture_generator.core.errors`` (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE,
@@ -39,6 +40,7 @@ import os
 import threading
 import time
 import traceback
+import weakref
 from pathlib import Path
 from typing import Callable
 
@@ -47,6 +49,7 @@ from .core import errors
 from .core.generator import DEFAULT_OPTIONS
 from .core.limits import Limits, check_values, scan_scenario
 from .core.schemas import validate
+from .motion import MotionOptions, MotionPlanner, PostureState
 
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
@@ -248,6 +251,9 @@ def canonical_json(value) -> str:
 # --------------------------------------------------------------------------------------------
 # The service
 # --------------------------------------------------------------------------------------------
+INLINE_COMPILE_AFTER = 3   # requests of one inline system before its model is compiled
+
+
 class PostureService:
     """SolvePosture without ROS. One instance per node; `handle` is thread-safe (serialised)."""
 
@@ -260,6 +266,8 @@ class PostureService:
         self.limits = limits or Limits()
         self.max_solve_time_s = float(max_solve_time_s)
         self._generators: collections.OrderedDict = collections.OrderedDict()
+        # one MotionPlanner per cached System (kept while its System is)
+        self._motion_planners: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
         self.stats = collections.Counter()
 
@@ -275,6 +283,8 @@ class PostureService:
                 generator = self._generator_for(request)
                 clamped = self._clamp_time_limit(request)
                 result = generator.solve(request)
+                if "motion" in request and result.get("status") == "solved":
+                    result["motion"] = self._motion(generator.system, request, result)
                 text = self._dump_result(result)
             except RequestError as exc:
                 self.stats["refused"] += 1
@@ -292,6 +302,50 @@ class PostureService:
                 message += (f" (options/time_limit_s {clamped:g} s clamped to "
                             f"max_solve_time_s = {self.max_solve_time_s:g} s)")
             return True, "", message, text
+
+    def handle_motion(self, request_json):
+        """PlanMotion: (success, error_code, message, motion_json) for two postures."""
+        with self._lock:
+            try:
+                request = parse_json_request(request_json, self.max_request_bytes,
+                                             field="request_json",
+                                             max_depth=self.limits.max_json_depth)
+                validate(request, "plan_motion_request")
+                for side in ("from", "to"):   # a whole result may be given: its own motion
+                    request[side].pop("motion", None)   # is not read (nor its nanoseconds)
+                check_values(request)
+                contacts = sorted({c["id"] for side in ("from", "to")
+                                   for c in request[side]["contacts"]})
+                system = self._generator_for({**request, "contacts": contacts}).system
+                planner = self._motion_planner(system)
+                options = MotionOptions.from_dict(request.get("options"), "options")
+                start = PostureState.from_result(system, request["from"], "from")
+                goal = PostureState.from_result(system, request["to"], "to")
+                motion = planner.plan(start, goal, options)
+                text = self._dump_result(motion)
+            except RequestError as exc:
+                self.stats["refused"] += 1
+                return False, exc.code, _message(exc), ""
+            except Exception as exc:  # never let a request crash the node
+                _log.error("internal error while planning a motion:\n%s", traceback.format_exc())
+                return (False, errors.INTERNAL_ERROR,
+                        _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
+            return True, "", f"motion {motion['status']}: {motion['message']}", text
+
+    def _motion_planner(self, system) -> MotionPlanner:
+        planner = self._motion_planners.get(system)
+        if planner is None:
+            planner = self._motion_planners[system] = MotionPlanner(system)
+        return planner
+
+    def _motion(self, system, request, result) -> dict:
+        """The motion from the request's `motion.from` posture to the solved one."""
+        spec = request["motion"]
+        planner = self._motion_planner(system)
+        options = MotionOptions.from_dict(spec.get("options"), "motion/options")
+        start = PostureState.from_result(system, spec["from"], "motion/from")
+        goal = PostureState.from_result(system, result, "result")
+        return planner.plan(start, goal, options, margin=result["collision"]["margin"])
 
     def cached_systems(self) -> list:
         with self._lock:
@@ -340,7 +394,9 @@ class PostureService:
         shape = scan_scenario(scenario, self.library, self.limits, prefix)
         shape.check_posture(scenario, request["contacts"], "contacts")
         system = _with_field_prefix(lambda: System(scenario, self.library), prefix.rstrip("/"))
-        generator = PostureGenerator(system)
+        # Compiled derivatives (core/compiled.py): a scenario file's model at once, an inline
+        # system's once it comes back, so that one-off systems do not each start a compile.
+        generator = PostureGenerator(system, compile_after=INLINE_COMPILE_AFTER if prefix else 1)
         self._generators[key] = (generator, shape)
         while len(self._generators) > self.cache_size:
             self._generators.popitem(last=False)
@@ -401,7 +457,8 @@ class SolveQueue:
 
     ``submit(text, on_done)`` takes a request when fewer than ``1 + max_queued`` are held (the
     one being solved and those waiting), else raises RequestError BUSY at once; ``on_done`` is
-    later called, in the solver thread, with ``solve(text)``'s outcome. So the node's executor
+    later called, in the solver thread, with ``solve(text)``'s outcome (``submit(text, on_done,
+    handle)`` runs ``handle`` instead: a PlanMotion request waits in the same line). So the node's executor
     stays free while a solve runs: it takes every request as it arrives (none piles up in the
     middleware, where a full history drops requests unanswered), refuses the excess at once, and
     answers health requests (:meth:`status`).
@@ -412,7 +469,8 @@ class SolveQueue:
         self._solve = solve
         self.max_queued = max(0, int(max_queued))
         self._clock = clock
-        self._waiting: collections.deque = collections.deque()  # (request_id, text, on_done)
+        # (request_id, text, on_done, handle)
+        self._waiting: collections.deque = collections.deque()
         self._solving = None  # (request_id, started)
         self._cond = threading.Condition()
         self._stopping = False
@@ -421,7 +479,8 @@ class SolveQueue:
         self._thread = threading.Thread(target=self._work, name="posture-solver", daemon=True)
         self._thread.start()
 
-    def submit(self, text, on_done: Callable[[tuple], None]) -> None:
+    def submit(self, text, on_done: Callable[[tuple], None],
+               handle: Callable[[str], tuple] | None = None) -> None:
         rid = request_id_of(text)
         with self._cond:
             held = len(self._waiting) + (self._solving is not None)
@@ -431,7 +490,7 @@ class SolveQueue:
                                    f"this posture generator holds {held} request(s), the most it "
                                    f"takes (one solving, max_queued_requests = "
                                    f"{self.max_queued} waiting); retry later or elsewhere")
-            self._waiting.append((rid, text, on_done))
+            self._waiting.append((rid, text, on_done, handle or self._solve))
             self._cond.notify()
 
     def status(self) -> dict:
@@ -441,7 +500,7 @@ class SolveQueue:
             solving, started = self._solving or ("", None)
             return {"solving": solving,
                     "solving_for_s": 0.0 if started is None else self._clock() - started,
-                    "queued": [rid for rid, _text, _done in self._waiting],
+                    "queued": [item[0] for item in self._waiting],
                     "max_queued": self.max_queued, "answered": self.answered,
                     "busy": self.busy}
 
@@ -459,10 +518,10 @@ class SolveQueue:
                     self._cond.wait()
                 if self._stopping:
                     return
-                rid, text, on_done = self._waiting.popleft()
+                rid, text, on_done, handle = self._waiting.popleft()
                 self._solving = (rid, self._clock())
             try:
-                outcome = self._solve(text)
+                outcome = handle(text)
             except Exception as exc:  # solve() answers every request itself; never lose one
                 _log.error("posture solve failed:\n%s", traceback.format_exc())
                 outcome = (False, errors.INTERNAL_ERROR,

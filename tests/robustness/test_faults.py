@@ -34,6 +34,9 @@ S2_PLAN = [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"], ["C
 PLANNER_PARAMS = {"posture_call_timeout_s": CALL_TIMEOUT, "max_solve_time_s": SOLVE_LIMIT,
                   "posture_discovery_timeout_s": 2.0, "posture_quarantine_s": 120.0}
 MARGIN = 30.0  # what the rest of a plan may take on a loaded 2-core machine, beyond the timeouts
+# The faults are the posture service's: plans without motions, so that a call's time is the
+# posture's alone (bounded by SOLVE_LIMIT, below CALL_TIMEOUT); motions add their own budget.
+NO_MOTIONS = {"motions": False}
 
 
 def _subscribe(ros_client, planner):
@@ -73,7 +76,7 @@ def test_generator_fault_with_a_second_generator(ros_client, nodes, solutions, f
     events = _subscribe(ros_client, planner_name)
     rid = f"fault-{fault.lower()}-two"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid, **NO_MOTIONS})
     events.wait_for(_expanding(rid), timeout=120)
     victim.signal_group(getattr(signal, fault))
     injected = time.monotonic()
@@ -109,7 +112,7 @@ def test_generator_fault_alone_ends_with_solver_error(ros_client, nodes, fault):
     events = _subscribe(ros_client, planner_name)
     rid = f"fault-{fault.lower()}-alone"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid, **NO_MOTIONS})
     events.wait_for(_expanding(rid), timeout=120)
     victim.signal_group(getattr(signal, fault))
     injected = time.monotonic()
@@ -148,7 +151,8 @@ def test_planner_restarted_after_a_crash_serves_again(ros_client, nodes, ros_log
     service = f"/{planner_name}/plan_contacts"
     events = _subscribe(ros_client, planner_name)
     rid = "restart"
-    PlanCall(ros_client, service, {"scenario": S2, "strategy": "optimal", "request_id": rid},
+    PlanCall(ros_client, service,
+             {"scenario": S2, "strategy": "optimal", "request_id": rid, **NO_MOTIONS},
              timeout=60)
     events.wait_for(lambda ms: any(m.get("request_id") == rid and m.get("kind") == "child_solved"
                                    for m in ms), timeout=120)
@@ -198,7 +202,7 @@ def test_a_killed_generator_among_two_costs_a_plan_at_most_one_call_timeout(ros_
     events = _subscribe(ros_client, planner_name)
     rid = "kill-cost"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                    {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                    {"scenario": S2, "strategy": "greedy", "request_id": rid, **NO_MOTIONS})
     events.wait_for(_expanding(rid), timeout=120)
     victim.signal_group(signal.SIGKILL)
     response, plan_dict = call.wait(40.0 + MARGIN + 120)
@@ -253,11 +257,10 @@ def _stop_while_solving(ros_client, generator, process, call, timeout=120.0):
 FROZEN_PARAMS = {**PLANNER_PARAMS, "max_solve_time_s": 3.0, "posture_call_timeout_s": 60.0}
 
 
-@pytest.mark.parametrize("generators", [
-    2, pytest.param(1, marks=pytest.mark.xfail(strict=False, raises=AssertionError, reason=(
-        "issue 13 (the lead's verdict work): alone, the frozen generator's solve comes back "
-        "`time_limit` after FREEZE_S of wall time, and the search still counts that as "
-        "infeasible; it passes once time_limit is retried and the time limit counts CPU time")))])
+# Alone, the frozen generator's solve is answered after the freeze; its time limit counts the
+# solving thread's CPU time, which a stopped process does not spend, so the freeze does not
+# make it time_limit (and a time_limit is retried before the plan says no_plan: core/run.py).
+@pytest.mark.parametrize("generators", [2, 1])
 def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan(
         ros_client, nodes, generators):
     planner_name = f"contact_planner_frozen_{generators}"
@@ -268,7 +271,8 @@ def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan
     for attempt in range(5):  # until the freeze lands in a solve before the plan has ended
         rid = f"frozen-{generators}-{attempt}"
         call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
-                        {"scenario": S2, "strategy": "greedy", "request_id": rid})
+                        {"scenario": S2, "strategy": "greedy", "request_id": rid,
+                         **NO_MOTIONS})
         events.wait_for(_expanding(rid), timeout=120)
         frozen = _stop_while_solving(ros_client, names[0], gens[0], call)
         if frozen is not None:

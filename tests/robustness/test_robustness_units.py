@@ -514,6 +514,35 @@ def test_solve_queue_takes_one_plus_max_queued_and_refuses_the_rest_at_once():
     queue.stop()
 
 
+def test_solve_queue_runs_a_request_with_its_own_handler_in_the_same_line():
+    """PlanMotion requests go through the posture solver's line: in order, counted alike."""
+    from posture_generator.service_core import BUSY, SolveQueue
+    gate, order = threading.Event(), []
+
+    def solve(text):
+        gate.wait(10)
+        order.append(("posture", json.loads(text)["request_id"]))
+        return True, "", "status solved", text
+
+    def motion(text):
+        order.append(("motion", json.loads(text)["request_id"]))
+        return True, "", "motion found", text
+
+    queue = SolveQueue(solve, max_queued=1)
+    done = threading.Semaphore(0)
+    queue.submit(json.dumps({"request_id": "p0"}), lambda _o: done.release())
+    queue.submit(json.dumps({"request_id": "m1"}), lambda _o: done.release(), motion)
+    with pytest.raises(RequestError) as refused:
+        queue.submit(json.dumps({"request_id": "m2"}), lambda _o: done.release(), motion)
+    assert refused.value.code == BUSY
+    gate.set()
+    for _ in range(2):
+        assert done.acquire(timeout=10)
+    assert order == [("posture", "p0"), ("motion", "m1")]
+    assert queue.status()["answered"] == 2 and queue.status()["busy"] == 1
+    queue.stop()
+
+
 def test_solve_queue_answers_even_when_the_solver_raises():
     from posture_generator.service_core import SolveQueue
 
