@@ -21,6 +21,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from . import profile
 from .carry import Carried
 from .frames import Frames
 from .options import now
@@ -113,19 +114,21 @@ class ManifoldSampler:
     def __init__(self, system, projector):
         self.system, self.projector = system, projector
 
-    def plan(self, planner, builder, start, goal, t, options, deadline) -> list:
+    def plan(self, planner, builder, ends, goal, deadline) -> list:
         """The transition's waypoints with its main segment planned by OMPL: up to ATTEMPTS
         searches while the budget lasts, the first whose path passes the exact checks wins
         (OMPL checks edges at a resolution; the rebuilt path is proven clear or refused)."""
         _quiet_and_seeded()
-        ends = planner.segment_ends(builder, start, goal, t, options)
         failures = []
         for attempt in range(ATTEMPTS):
             remaining = deadline - now()
             if remaining <= 0.05:
                 break
             try:
-                path = self._search(builder, ends, remaining / (ATTEMPTS - attempt), deadline)
+                profile.set_stage(f"sampling {attempt + 1}: search")
+                path = self._search(builder, ends, remaining / (ATTEMPTS - attempt), deadline,
+                                    attempt)
+                profile.set_stage(f"sampling {attempt + 1}: rebuild")
                 return self._rebuild(planner, builder, ends, goal, path)
             except SegmentFailed as exc:
                 failures.append(str(exc))
@@ -136,7 +139,7 @@ class ManifoldSampler:
         raise SegmentFailed(f"sampling ({len(failures)} searches): "
                             + "; ".join(dict.fromkeys(failures)))
 
-    def _search(self, builder, ends, budget, deadline) -> list:
+    def _search(self, builder, ends, budget, deadline, attempt=0) -> list:
         """One RRT-Connect search and its shortcut: the path's configurations."""
         from ompl import base as ob
         from ompl import geometric as og
@@ -180,7 +183,8 @@ class ManifoldSampler:
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
         t0, search_end = time.perf_counter(), now() + budget * SEARCH_SHARE
-        solved = setup.solve(ob.PlannerTerminationCondition(lambda: now() > search_end))
+        with profile.part("OMPL search"):
+            solved = setup.solve(ob.PlannerTerminationCondition(lambda: now() > search_end))
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
@@ -189,12 +193,14 @@ class ManifoldSampler:
         # Shorten the path: OMPL's shortcutting in bounded rounds (its time-limited simplify
         # overran its limit by seconds here: each round checks many edges), while it helps
         simplifier = setup.getPathSimplifier()
+        profile.set_stage(f"sampling {attempt + 1}: shortcut")
         stop = min(deadline - 0.3, now() + SHORTCUT_SHARE * budget)
         for _ in range(SHORTCUT_ROUNDS):
             if now() > stop or path.getStateCount() <= 2:
                 break
-            shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
-            shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
+            with profile.part("OMPL shortcut"):
+                shorter = simplifier.reduceVertices(path, SHORTCUT_STEPS)
+                shorter |= simplifier.partialShortcutPath(path, SHORTCUT_STEPS)
             if not shorter:
                 break
         self.last_states = path.getStateCount()
@@ -243,6 +249,14 @@ def _HeldConstraint(system, rules: Rules, coordinates, base_class):
             self.held = held
 
         def function(self, x, out):
+            with profile.part("OMPL constraint"):
+                self._function(x, out)
+
+        def jacobian(self, x, out):
+            with profile.part("OMPL constraint"):
+                self._jacobian(x, out)
+
+        def _function(self, x, out):
             if not self.held.size:
                 out[:] = 0.0
                 return
@@ -250,7 +264,7 @@ def _HeldConstraint(system, rules: Rules, coordinates, base_class):
             pin.framesForwardKinematics(system.model, system.data, q)
             out[:] = self.held.values(system.data.oMf)
 
-        def jacobian(self, x, out):
+        def _jacobian(self, x, out):
             q = coordinates.to_q(x)
             _, jac = self.held.residual(Frames(system, q))
             out[:, :] = jac @ coordinates.tangent_map(x, q) if len(jac) else 0.0
@@ -277,14 +291,24 @@ class _Validity:
         self.floors = (np.maximum(np.minimum(*floors), margin) - WAYPOINT_SLACK
                        if rules.pairs else np.zeros(0))
         self.calls = 0
+        self._last = None   # (q, lower bounds) of the state checked last
 
     def __call__(self, state) -> bool:
+        with profile.part("OMPL validity"):
+            return self._valid(state)
+
+    def _valid(self, state) -> bool:
         self.calls += 1
         if now() > self.builder.deadline:
             return False
         x = [state[k] for k in range(self.coordinates.n)]
         q = self.coordinates.to_q(x)
         frames = Frames(self.builder.system, q)
-        lower = self.builder.sweep.lower_bounds(frames, self.rules.pairs,
-                                                self.builder.margin + CLEARANCE)
+        reach, sweep = self.builder.margin + CLEARANCE, self.builder.sweep
+        if self._last is None:
+            lower = sweep.lower_bounds(frames, self.rules.pairs, reach)
+        else:   # OMPL checks the states along an edge in turn: most pairs stay far between them
+            lower, _ = sweep.inherited_bounds(frames, self.rules.pairs, reach, self._last[1],
+                                              self._last[0], q)
+        self._last = (q, lower)
         return not np.any(lower < self.floors)
