@@ -48,6 +48,7 @@ COVERED = {
     ("contact_planner", "contact_planner_node"): "test_launched_nodes_plan",
     ("contact_planner", "replay"): "test_replay_publishes_the_bag_again",
     ("contact_planner", "render"): "test_render_draws_the_bag",
+    ("contact_planner", "recover_bag"): "test_recover_bag_finishes_a_cut_bag",
 }
 PLAN_SERVICE = "/contact_planner/plan_contacts"
 EVENTS = "/contact_planner/events"
@@ -251,6 +252,26 @@ def test_render_draws_the_bag(planned, shell_env, tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
     width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     assert width >= 300 and height >= 300, (width, height)
+
+
+def test_recover_bag_finishes_a_cut_bag(planned, shell_env, tmp_path):
+    """The bag of the launched plan, cut as a SIGKILL leaves one (no summary, a chunk cut in
+    two); recover_bag writes a finished copy whose events are the bag's first ones, in order."""
+    from contact_planner.recording import is_finished
+    _rid, plan, _events = planned
+    data = Path(plan["recording"]["path"]).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) * 9 // 10])
+    assert not is_finished(cut)
+    recover = installed_executable("contact_planner", "recover_bag", shell_env)
+    out = subprocess.run([str(recover), str(cut)], env=shell_env, cwd=str(REPO),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    copy = tmp_path / "cut.recovered.mcap"
+    assert is_finished(copy), out.stdout
+    original = [text for topic, text in bag_strings(plan["recording"]["path"]) if topic == EVENTS]
+    recovered = [text for topic, text in bag_strings(copy) if topic == EVENTS]
+    assert recovered and recovered == original[:len(recovered)], out.stdout
 
 
 def test_demo_plans_end_to_end(shell_env, ros_log_dir):
