@@ -23,10 +23,14 @@ Interfaces (private names; with the default node name):
 
 Recording (parameters record, recording_dir): one MCAP bag per request holding every message
 above published for it (plan_output.py, recording/); the plan's ``recording.path`` says where.
+recording_dir is checked at start-up; a plan whose bag cannot be written is answered as usual,
+its ``recording`` ``{"path": null, "error": ...}``.
 
 Every child posture is solved by a SolvePosture service (posture_client.py), never by the
 library: the services listed in ``posture_services`` or, if it is empty, every SolvePosture
-service on the graph, the children of one expansion in flight at once on as many services.
+service on the graph, the children of one expansion in flight at once on as many services;
+generators that stop answering their health service are left out (posture_health_*), and the
+plan's ``solver_faults`` lists what went wrong.
 
 PlanContacts response: ``success`` is True iff the request was valid and the search ran to a
 status; the plan's ``status`` (goal_reached, no_plan, budget_exhausted, cancelled,
@@ -35,8 +39,9 @@ SolvePosture (INVALID_JSON, SCHEMA_VIOLATION, NOT_FINITE, UNKNOWN_SCENARIO, UNKN
 UNKNOWN_ENTITY, UNKNOWN_SURFACE, UNKNOWN_LINK, SURFACE_REUSED, CONTRADICTORY_POSTURE,
 PATH_NOT_ALLOWED, INVALID_MODEL, INVALID_SCENARIO, REQUEST_TOO_LARGE, PROBLEM_TOO_LARGE,
 INTERNAL_ERROR), REQUEST_ID_IN_USE (a plan with that request_id is running or queued) or BUSY
-(max_concurrent_plans are running and max_queued_plans are waiting); ``message`` names the
-field, ``plan_json`` is empty.
+(max_concurrent_plans are running and max_queued_plans are waiting: every request beyond is
+answered so, none is left unanswered; the services keep a history of service_queue_depth
+requests for a burst); ``message`` names the field, ``plan_json`` is empty.
 
 Threads: plans run in worker threads of their own (planning_service.PlanQueue: at most
 max_concurrent_plans at once, the next max_queued_plans waiting in order). The PlanContacts
@@ -66,6 +71,7 @@ from rclpy.task import Future
 from contact_planning_interfaces.srv import CancelPlan, PlanContacts
 from posture_generator.core import RequestError
 from posture_generator.core.limits import Limits
+from posture_generator.posture_generator_node import queue_depth_parameter, service_qos
 from posture_generator.service_core import LIMIT_PARAMETERS, error_message, resolve_dirs
 
 from .planning_service import (BUSY, DEFAULT_MAX_REQUEST_BYTES, DEFAULT_TIME_LIMIT_S,  # noqa: F401
@@ -102,14 +108,17 @@ class ContactPlannerNode(Node):
         self._group = ReentrantCallbackGroup()
         self.solver = ServicePostureSolver(self, self.posture_services, self._call_timeout,
                                            self._discovery_timeout, self._group,
-                                           self._in_flight, self.stopping, self._quarantine)
+                                           self._in_flight, self.stopping, self._quarantine,
+                                           self._health_interval, self._health_timeout,
+                                           self._queue_depth)
         self.plans = PlanQueue(self.max_concurrent_plans, self.max_queued_plans, self._run_job)
         # events, plan, posture results, markers, joint states; and the MCAP bag per request
         self.outputs = PlanOutputs(self, self.model_dirs, self.record, self.recording_dir)
+        qos = service_qos(self._queue_depth)
         self._plan_service = self.create_service(PlanContacts, "~/plan_contacts", self._on_plan,
-                                                 callback_group=self._group)
+                                                 qos_profile=qos, callback_group=self._group)
         self._cancel_service = self.create_service(CancelPlan, "~/cancel", self._on_cancel,
-                                                   callback_group=self._group)
+                                                   qos_profile=qos, callback_group=self._group)
         if self._call_timeout <= self.caps.max_solve_time_s:
             self.get_logger().warning(
                 f"posture_call_timeout_s ({self._call_timeout:g} s) is not above "
@@ -149,8 +158,17 @@ class ContactPlannerNode(Node):
             "How long a batch waits for a first posture service to appear (s) before the plan "
             "ends with solver_error.", 0.0, 600.0)).value
         self._quarantine = p("posture_quarantine_s", 30.0, _float(
-            "How long a posture service that timed out is used only when no other is ready "
-            "(s); an answer from it ends the quarantine.", 0.0, 3600.0)).value
+            "How long a posture service that timed out, and offers no health service "
+            "(<service>/health) that could clear it, is left out (s); an answer from it ends "
+            "this earlier.", 0.0, 3600.0)).value
+        self._health_interval = p("posture_health_interval_s", 1.0, _float(
+            "How often a posture generator is asked for its health (<service>/health) while a "
+            "call to it has run this long, or while it is suspect (s).", 0.05, 600.0)).value
+        self._health_timeout = p("posture_health_timeout_s", 3.0, _float(
+            "A generator that leaves a health request unanswered this long is suspect: its "
+            "calls go to another generator and it gets no requests until it answers one "
+            "(s).", 0.05, 600.0)).value
+        self._queue_depth = queue_depth_parameter(self)
         self._in_flight = p("max_in_flight_per_service", 1, _int(
             "Requests sent to one posture service at a time, over all plans (1: a generator "
             "solves one at a time; more only queue there).", 1, 64)).value
@@ -205,10 +223,11 @@ class ContactPlannerNode(Node):
             return response
 
         try:
+            self.plans.check_room()  # a full queue refuses a burst before parsing it
             problem, notes = self.core.prepare_with_notes(request.request_json)
             done = Future(executor=self.executor)
             done.add_done_callback(lambda _f: None)  # completing it wakes the executor
-            self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
+            waiting = self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
         except RequestError as exc:
             message = error_message(exc)
             self.get_logger().warning(f"plan request refused: {exc.code}: {message}")
@@ -219,7 +238,8 @@ class ContactPlannerNode(Node):
                           "")
         self.get_logger().info(
             f"plan {problem.request_id}: {problem.scenario or 'inline system'}, strategy "
-            f"{problem.strategy} (queued: {len(self.plans.request_ids()['queued'])})")
+            f"{problem.strategy}, " + (f"queued behind {waiting} plan(s)" if waiting
+                                       else "started"))
         plan = await done
         return answer(*response_of(plan))
 
@@ -238,7 +258,9 @@ class ContactPlannerNode(Node):
 
     # ------------------------------------------------------------------ plans (worker threads)
     def _run_job(self, job: PlanJob) -> dict:
-        """Run one plan; publish its events and plan. Called by PlanQueue, in its threads."""
+        """Run one plan; publish its events and plan. Called by PlanQueue, in its threads.
+        Returns once the plan is published: after its drawings and motions, its bag finished
+        (plan_output.PlanSession.plan)."""
         session = self.outputs.open(job.request_id)
         try:
             solver = self.solver.for_plan(lambda: job.token.is_set() or self.stopping.is_set())
@@ -246,8 +268,9 @@ class ContactPlannerNode(Node):
                                  lambda: job.token.is_set() or self.stopping.is_set(), job.notes)
             if solver.refusals and plan["status"] in ("initial_infeasible", "no_plan"):
                 plan["message"] += f"; the posture generator refused: {solver.refusals[0]}"
-            plan["recording"] = {"path": session.path} if session.path else None
-            session.plan(plan)
+            if solver.faults:
+                plan["solver_faults"] = list(solver.faults)
+            plan = session.plan(plan)
         finally:
             session.close()
         stats = plan["statistics"]
