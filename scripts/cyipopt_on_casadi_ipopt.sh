@@ -40,7 +40,8 @@ command -v pkg-config >/dev/null 2>&1 || { echo "pkg-config is missing (apt-get 
 casadi_dir="$("$PY" -c 'import casadi, os; print(os.path.dirname(casadi.__file__))')"
 [ -f "${casadi_dir}/include/coin-or/IpStdCInterface.h" ] && [ -e "${casadi_dir}/libipopt.so" ] \
   || { echo "the casadi wheel at ${casadi_dir} has no Ipopt (libipopt.so, include/coin-or)" >&2; exit 1; }
-version="$(basename "$(readlink -f "${casadi_dir}/libipopt.so")" | sed 's/^libipopt\.so\.//')"
+# pip installs the wheel's libipopt.so* as copies, not links: the version is in the longest name
+version="$(cd "$casadi_dir" && ls libipopt.so.*.*.* 2>/dev/null | sed 's/^libipopt\.so\.//' | head -n 1)"
 [ "$version" = "$EXPECTED_IPOPT" ] || echo "note: casadi's Ipopt is ${version}, expected ${EXPECTED_IPOPT}" >&2
 
 pcdir="$(mktemp -d)"
