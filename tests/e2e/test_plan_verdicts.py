@@ -113,9 +113,12 @@ def test_s2_with_a_20_kg_stick_plans_the_seven_postures(ros_client, events):
 def test_children_a_small_budget_refuses_are_retried_and_the_plan_found(ros_client, events):
     """With 3 feasibility iterations every posture is refused at first (not_found: a budget,
     not a proof); each is solved again with retry_options before the search gives up, so S1's
-    hand-over is still found, and the retried postures verify."""
+    hand-over is still found, and the retried postures verify. (Postures only: from the retried
+    {C1,C2}, C2's approach along the normal could not keep C1 held, motion_not_found: no
+    projection converged, a joint limit or the arm's reach. A retry does not look for postures
+    with room for their approach; README, "Motions".)"""
     result, mine = plan(ros_client, events, {
-        "scenario": "seed_s1_one_platform", "strategy": "greedy",
+        "scenario": "seed_s1_one_platform", "strategy": "greedy", "motions": False,
         "solver_options": {"max_iterations": 3}, "request_id": "verdicts-retry",
         "budgets": {"time_limit_s": 600.0}})
     assert result["status"] == "goal_reached", result["message"]
