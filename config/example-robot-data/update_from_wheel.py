@@ -30,6 +30,23 @@ FILES = [
     "robots/ur_description/urdf/ur5_robot.urdf",
     *[f"robots/ur_description/meshes/ur5/collision/{n}.stl"
       for n in ("base", "shoulder", "upperarm", "forearm", "wrist1", "wrist2", "wrist3")],
+    "robots/talos_data/README.md",
+    "robots/talos_data/robots/talos_reduced_box.urdf",
+    "robots/talos_data/srdf/talos.srdf",
+    *[f"robots/talos_data/meshes/{n}" for n in (
+        *(f"arm/arm_{k}_collision.STL" for k in range(1, 8)),
+        *(f"gripper/{part}_collision.STL" for part in (
+            "base_link", "fingertip", "gripper_motor_double", "gripper_motor_single",
+            "inner_double", "inner_single")),
+        "head/head_1_collision.stl", "head/head_2_collision.stl",
+        "torso/base_link_collision.STL", "torso/torso_1.STL", "torso/torso_2_collision.STL",
+        *(f"v2/{part}_collision.stl" for part in ("ankle_Y", "hip_x", "hip_y", "hip_z", "knee")))],
+    "robots/baxter_description/LICENSE",
+    "robots/baxter_description/README.md",
+    "robots/baxter_description/urdf/baxter.urdf",
+    "robots/baxter_description/srdf/baxter_manipulation.srdf",
+    "robots/baxter_description/meshes/base/pedestal_link_collision.DAE",
+    "robots/baxter_description/meshes/torso/base_link_collision.DAE",
 ]
 
 

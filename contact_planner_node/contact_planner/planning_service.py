@@ -148,7 +148,8 @@ class PlanningService:
         weights = {**(scenario.get("weights") or {}), **(request.get("weights") or {})}
         problem["weights"] = {k: weights[k] for k in ("object_distance", "torque") if k in weights}
         problem["budgets"], notes = self._budgets(request.get("budgets") or {})
-        problem["options"], more = self._solver_options(request.get("solver_options") or {})
+        problem["options"], more = self._solver_options(
+            {**(scenario.get("solver_options") or {}), **(request.get("solver_options") or {})})
         notes += more
         if "retry_options" in request and request["retry_options"] is None:
             problem["retry_options"] = None
@@ -159,7 +160,10 @@ class PlanningService:
             notes += more if "time_limit_s" in asked else []   # the default's cap is no news
         problem["initial_locations"] = self._initial_locations(request, scenario,
                                                                problem["initial_posture"])
-        for key in ("strategy", "n_min", "final_match"):
+        for key in ("final_match", "keep_contacts"):   # the scenario's, unless the request's
+            if key in scenario:
+                problem[key] = scenario[key]
+        for key in ("strategy", "n_min", "final_match", "keep_contacts"):
             if key in request:
                 problem[key] = request[key]
         problem["request_id"] = request.get("request_id") or uuid.uuid4().hex[:12]

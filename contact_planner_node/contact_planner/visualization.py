@@ -356,7 +356,8 @@ class PostureVisualizer:
                                       + ", ".join(str(d) for d in self.model_dirs))
                 continue
             base_rotation, base_position = _pose_matrix(entity.get("base"))
-            geometry_placements, frames = loaded.placements(entity.get("joints"))
+            geometry_placements, frames = loaded.placements(
+                {**(entity.get("locked_joints") or {}), **(entity.get("joints") or {})})
             link_frames[name] = (loaded, frames, base_rotation, base_position)
             for (link, index, shape_type, size), placement in zip(loaded.items,
                                                                   geometry_placements):

@@ -228,7 +228,9 @@ class _Entity:
             q[0:3] = self.base.translation
             quat = pin.Quaternion(self.base.rotation)
             q[3:7] = [quat.x, quat.y, quat.z, quat.w]
-        reported = spec.get("joints", {})
+        # Locked joints (the scenario's locked_joints) are not variables but still set the pose.
+        self.locked = dict(spec.get("locked_joints") or {})
+        reported = {**self.locked, **spec.get("joints", {})}
         for jname, jid in self.joint_ids.items():
             if jname not in reported:
                 continue
@@ -440,7 +442,13 @@ def assert_posture_valid(result: dict, model_dirs: list[str], tolerances: dict |
 def _check_joints(ent: _Entity, tol: dict, v: list[str]) -> None:
     """1. reported joint set = model joints; URDF position limits hold."""
     reported = ent.spec.get("joints", {})
-    expected = set(ent.joint_ids)
+    expected = set(ent.joint_ids) - set(ent.locked)
+    if set(ent.locked) & set(reported):
+        v.append(f"[joints] {ent.name}: joints {sorted(set(ent.locked) & set(reported))} are "
+                 "reported both as variables and as locked")
+    if set(ent.locked) - set(ent.joint_ids):
+        v.append(f"[joints] {ent.name}: locked joints {sorted(set(ent.locked) - set(ent.joint_ids))} "
+                 "are not joints of the model")
     if set(reported) != expected:
         missing = sorted(expected - set(reported))
         extra = sorted(set(reported) - expected)
@@ -450,7 +458,7 @@ def _check_joints(ent: _Entity, tol: dict, v: list[str]) -> None:
     if set(torques) != expected:
         v.append(f"[joints] {ent.name}: reported torques {sorted(torques)} differ from the "
                  f"model's joints {sorted(expected)}")
-    for jname, value in reported.items():
+    for jname, value in {**reported, **ent.locked}.items():
         lim = ent.limits.get(jname)
         if lim is None or lim["lower"] is None:
             continue
@@ -569,6 +577,14 @@ def _check_equilibrium(ent: _Entity, forces: list, tol: dict, v: list[str]) -> N
     if np.linalg.norm(total_m) > m_tol:
         v.append(f"[equilibrium] {ent.name}: net moment about the world origin "
                  f"{total_m.round(6).tolist()} N m (|.| = {np.linalg.norm(total_m):.3g} > {m_tol:.3g})")
+    # The same balance by another algorithm: the free flyer's six rows of the static torques
+    # (RNEA with the contact forces as external forces, in the base's frame) must vanish.
+    base_rows = ent.static_torques(forces)[:6]
+    base_lever = 1.0 + max((float(np.linalg.norm(p - ent.base.translation)) for _l, p, _f in forces),
+                           default=0.0)
+    if np.linalg.norm(base_rows[:3]) > f_tol or np.linalg.norm(base_rows[3:]) > f_tol * base_lever:
+        v.append(f"[equilibrium] {ent.name}: torque on the free flyer's six dofs "
+                 f"{base_rows.round(6).tolist()} (force rows N, moment rows N m) is not zero")
 
 
 def _check_torques(ent: _Entity, forces: list, tol: dict, v: list[str]) -> None:

@@ -379,7 +379,9 @@ def test_robot_files_are_the_wheels_own():
     for copy in copies:
         relative = copy.relative_to(ERD)
         assert filecmp.cmp(copy, wheel / relative, shallow=False), relative
-    assert sum(p.stat().st_size for p in copies) < 1_000_000
+    # only what the posture generator reads: URDFs, SRDFs, collision meshes (2.4 MB with
+    # Talos and Baxter, of which Baxter's torso mesh is 0.7 MB), no visual meshes (tens of MB)
+    assert sum(p.stat().st_size for p in copies) < 3_000_000
 
 
 def test_continuous_joint_is_refused_with_advice(tmp_path):

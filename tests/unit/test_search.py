@@ -922,3 +922,32 @@ def test_requests_validate_against_the_request_schema():
     for request in solver.requests:
         errors = sorted(validator.iter_errors(json.loads(json.dumps(request))), key=str)
         assert not errors, [e.message for e in errors]
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_kept_contacts_are_never_removed(strategy):
+    """keep_contacts (feet that stay put): no child drops them, so a plan that would go
+    through a posture without one of them takes another route (or finds none)."""
+    contacts = {"L": ("left_sole", "floor_a"), "R": ("right_sole", "floor_b"),
+                "C1": ("left_hand", "box_top"), "C2": ("right_hand", "box_side")}
+    assert [a.contact_id for a in adjacent_postures(P(["L", "R", "C1"]), contacts, 1,
+                                                    keep=P(["L", "R"]))] == ["C2", "C1"]
+    # the cheap route lifts a foot; with both feet kept the search goes round it
+    table = {("C1", "L", "R"): (3.0, 0.0), ("C1", "R"): (1.0, 0.0), ("C1", "C2", "R"): (0.5, 0.0),
+             ("C2", "R"): (0.0, 0.0), ("C2", "L", "R"): (0.1, 0.0), ("C1", "C2", "L", "R"): (2.0, 0.0)}
+    free = make_problem(contacts, ["L", "R", "C1"], ["C2", "L", "R"], strategy)
+    out, _, _ = run_plan(free, table)
+    assert out["status"] == "goal_reached" and any("L" not in p for p in seq(out))
+    kept = make_problem(contacts, ["L", "R", "C1"], ["C2", "L", "R"], strategy,
+                        keep_contacts=P(["L", "R"]))
+    out, solver, _ = run_plan(kept, table)
+    assert out["status"] == "goal_reached"
+    assert seq(out) == [("C1", "L", "R"), ("C1", "C2", "L", "R"), ("C2", "L", "R")]
+    assert all({"L", "R"} <= set(r["contacts"]) for r in solver.requests)
+
+
+def test_kept_contacts_must_be_in_the_initial_posture():
+    contacts = {"L": ("a", "b"), "C1": ("c", "d")}
+    with pytest.raises(ProblemError) as info:
+        make_problem(contacts, ["C1"], ["C1"], keep_contacts=P(["L"])).validate()
+    assert info.value.field == "keep_contacts.L"

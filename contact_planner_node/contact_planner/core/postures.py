@@ -64,12 +64,14 @@ def is_valid_posture(p: Iterable[str], contacts: Contacts) -> bool:
     return invalid_reason(p, contacts) is None
 
 
-def adjacent_postures(p: Posture, contacts: Contacts, n_min: int = 0) -> Iterator[Adjacent]:
+def adjacent_postures(p: Posture, contacts: Contacts, n_min: int = 0,
+                      keep: frozenset = frozenset()) -> Iterator[Adjacent]:
     """Adj(p) = Adj+(p) followed by Adj-(p), each in sorted contact-id order.
 
     A transfer adds a contact only if both of its surfaces are free in ``p`` (surface uniqueness).
     Children with fewer than ``n_min`` contacts are dropped (the thesis's n_min filter; n_min = 1
-    forbids the empty posture).
+    forbids the empty posture). Contacts in ``keep`` are never removed (a robot that keeps its
+    feet where they are while its hands work).
     """
     p = frozenset(p)
     taken = used_surfaces(p, contacts)
@@ -82,7 +84,7 @@ def adjacent_postures(p: Posture, contacts: Contacts, n_min: int = 0) -> Iterato
         child = p | {cid}
         if len(child) >= n_min:
             yield Adjacent(child, TRANSFER, cid)
-    for cid in sorted(p):
+    for cid in sorted(p - frozenset(keep)):
         child = p - {cid}
         if len(child) >= n_min:
             yield Adjacent(child, TRANSIT, cid)

@@ -62,9 +62,12 @@ class PlanningProblem:
     # "superset" (the goal test of our spec: the posture contains the final contacts and the
     # object is within tolerance of its goal) or "exact" (the thesis's sigma_n == sigma_final)
     final_match: str = SUPERSET
+    # contacts of the initial posture that no transition removes (feet that stay put)
+    keep_contacts: frozenset = frozenset()
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
+        object.__setattr__(self, "keep_contacts", frozenset(self.keep_contacts))
         object.__setattr__(self, "final_posture", frozenset(self.final_posture))
         object.__setattr__(self, "contacts",
                            {str(k): tuple(v) for k, v in dict(self.contacts).items()})
@@ -120,6 +123,8 @@ class PlanningProblem:
             raise ProblemError("options", "must be an object")
         if self.retry_options is not None and not isinstance(self.retry_options, dict):
             raise ProblemError("retry_options", "must be an object or null")
+        for cid in sorted(self.keep_contacts - self.initial_posture):
+            raise ProblemError(f"keep_contacts.{cid}", "not a contact of the initial posture")
         for cid, location in self.initial_locations.items():
             if cid not in self.initial_posture:
                 raise ProblemError(f"initial_locations.{cid}",
@@ -139,7 +144,7 @@ class PlanningProblem:
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
         weights {object_distance, torque}, strategy, n_min, final_match,
         budgets {max_nodes, max_postures, time_limit_s}, options, retry_options (absent: the
-        defaults, null: no retries), initial_locations, request_id.
+        defaults, null: no retries), initial_locations, keep_contacts, request_id.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -205,9 +210,17 @@ class PlanningProblem:
                                      else d["retry_options"]),
                       initial_locations=_initial_locations(d, base, pick("initial_posture")),
                       request_id=str(d.get("request_id", "")),
-                      final_match=d.get("final_match", SUPERSET))
+                      final_match=d.get("final_match", SUPERSET),
+                      keep_contacts=frozenset(_contact_ids(pick("keep_contacts", []),
+                                                           "keep_contacts")))
         problem.validate()
         return problem
+
+
+def _contact_ids(value, key: str) -> list:
+    if isinstance(value, str) or not isinstance(value, (list, tuple, set, frozenset)):
+        raise ProblemError(key, "must be a list of contact ids")
+    return list(value)
 
 
 def _initial_locations(d: Mapping, base: Mapping, initial_posture) -> dict:

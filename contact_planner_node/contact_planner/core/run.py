@@ -232,7 +232,7 @@ class SearchRun:
     def children_of(self, node: Node, exclude: Callable[[Posture], bool]) -> list:
         """Adj(node) minus excluded postures, after the n_min filter."""
         return [a for a in adjacent_postures(node.posture, self.problem.contacts,
-                                             self.problem.n_min)
+                                             self.problem.n_min, self.problem.keep_contacts)
                 if not exclude(a.child)]
 
     def expand(self, node: Node, children: list) -> list:

@@ -79,7 +79,9 @@ class PostureGenerator:
         contact_ids = list(request.get("contacts", []))
         system.check_posture(contact_ids, "contacts")
         contacts = [system.contacts[c] for c in contact_ids]
-        options = {**DEFAULT_OPTIONS, **request.get("options", {})}
+        # the scenario's solver_options (a humanoid's larger budget) under the request's own
+        options = {**DEFAULT_OPTIONS, **system.scenario.get("solver_options", {}),
+                   **request.get("options", {})}
         margin = options["collision_margin"]
         margin = system.margin if margin is None else float(margin)
         fixed = self._fixed_locations(request.get("fixed_locations", {}), contact_ids)

@@ -124,6 +124,14 @@ class ModelLibrary:
         xml = path.read_text(encoding="utf-8")
         return str(model), self._resolve_meshes(xml, path, field), path.parent
 
+    def read_model_file(self, path, field: str) -> str:
+        """The text of a file beside the models (an SRDF), by the same rules as a model path."""
+        resolved = self._resolve_model_path(path, field)
+        try:
+            return resolved.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RequestError(errors.INVALID_MODEL, field, f"cannot read {path!r}: {exc}") from None
+
     def _resolve_model_path(self, model, field: str) -> Path:
         if not isinstance(model, str) or not model:
             raise RequestError(errors.INVALID_MODEL, field, "model must be a relative file path")

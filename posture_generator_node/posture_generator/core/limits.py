@@ -104,25 +104,36 @@ class ModelShape:
         return self.body_of[self.root]
 
 
-def parse_urdf(xml: str, field_name: str) -> ModelShape:
-    """The shape of a URDF; RequestError(INVALID_MODEL, field_name, ...) when it is not one."""
-    if not isinstance(xml, str) or not xml.strip():
-        raise RequestError(errors.INVALID_MODEL, field_name, "empty model: expected URDF XML")
+def robot_xml(xml: str, field_name: str, kind: str):
+    """The <robot> root element of a URDF or SRDF (`kind`), without DTDs or entities;
+    RequestError(INVALID_MODEL, field_name, "not a valid <kind>: ...") otherwise."""
     head = xml[:4096].upper()
     if "<!DOCTYPE" in head or "<!ENTITY" in xml.upper():
         raise RequestError(errors.INVALID_MODEL, field_name,
-                           "not a valid URDF: DTDs and entity declarations are not allowed")
+                           f"not a valid {kind}: DTDs and entity declarations are not allowed")
     try:
         root = ElementTree.fromstring(xml)
     except ElementTree.ParseError as exc:
         raise RequestError(errors.INVALID_MODEL, field_name,
-                           f"not a valid URDF: not well-formed XML ({exc})") from None
+                           f"not a valid {kind}: not well-formed XML ({exc})") from None
     except (ValueError, RecursionError) as exc:
         raise RequestError(errors.INVALID_MODEL, field_name,
-                           f"not a valid URDF: {type(exc).__name__}") from None
+                           f"not a valid {kind}: {type(exc).__name__}") from None
     if root.tag != "robot":
         raise RequestError(errors.INVALID_MODEL, field_name,
-                           f"not a valid URDF: the root element is <{root.tag[:50]}>, not <robot>")
+                           f"not a valid {kind}: the root element is <{root.tag[:50]}>, "
+                           "not <robot>")
+    return root
+
+
+def parse_urdf(xml: str, field_name: str, locked=frozenset()) -> ModelShape:
+    """The shape of a URDF; RequestError(INVALID_MODEL, field_name, ...) when it is not one.
+
+    Joints named in `locked` (the entity's locked_joints) count as fixed: the links they join
+    form one rigid body."""
+    if not isinstance(xml, str) or not xml.strip():
+        raise RequestError(errors.INVALID_MODEL, field_name, "empty model: expected URDF XML")
+    root = robot_xml(xml, field_name, "URDF")
     links: dict = {}
     for index, link in enumerate(root.findall("link")):
         name = link.get("name")
@@ -160,8 +171,9 @@ def parse_urdf(xml: str, field_name: str) -> ModelShape:
         if child in parent_of:
             raise RequestError(errors.INVALID_MODEL, field_name,
                                f"{where}: link {child[:100]!r} already has a parent joint")
-        parent_of[child] = (parent, kind != "fixed")
-        if kind != "fixed":
+        is_movable = kind != "fixed" and name not in locked
+        parent_of[child] = (parent, is_movable)
+        if is_movable:
             movable += 1
             dofs += MOVABLE_JOINT_TYPES[kind]
     roots = [name for name in links if name not in parent_of]
@@ -197,21 +209,22 @@ def parse_urdf(xml: str, field_name: str) -> ModelShape:
 
 
 class _ShapeCache:
-    """ModelShapes by URDF content (sha256), least recently used first out."""
+    """ModelShapes by URDF content (sha256) and locked joints, least recently used first out."""
 
     def __init__(self, size=64):
         self.size = size
         self._items: collections.OrderedDict = collections.OrderedDict()
         self._lock = threading.Lock()
 
-    def get(self, xml: str, field_name: str) -> ModelShape:
-        key = hashlib.sha256(xml.encode("utf-8", errors="surrogatepass")).hexdigest()
+    def get(self, xml: str, field_name: str, locked=frozenset()) -> ModelShape:
+        key = (hashlib.sha256(xml.encode("utf-8", errors="surrogatepass")).hexdigest(),
+               frozenset(locked))
         with self._lock:
             shape = self._items.get(key)
             if shape is not None:
                 self._items.move_to_end(key)
                 return shape
-        shape = parse_urdf(xml, field_name)
+        shape = parse_urdf(xml, field_name, frozenset(locked))
         with self._lock:
             self._items[key] = shape
             while len(self._items) > self.size:
@@ -399,7 +412,7 @@ def scan_scenario(scenario: dict, library, limits: Limits, prefix: str = "") -> 
     for name, entity in scenario["entities"].items():
         field_name = f"{prefix}entities/{name}/model"
         xml = _read_model(library, entity["model"], field_name)
-        model = _CACHE.get(xml, field_name)
+        model = _CACHE.get(xml, field_name, frozenset(entity.get("locked_joints") or {}))
         links += model.links
         if links > limits.max_links:  # before reading further models
             raise RequestError(PROBLEM_TOO_LARGE, f"{prefix}entities",

@@ -9,6 +9,11 @@ bounds through the contacts bounds the distance between two fixed points of the 
 points are farther apart than the shortest chain, no posture with those contacts exists, and the
 posture generator says so without running Ipopt (a planner's children of unreachable hand-overs
 then cost nothing). Only a necessary condition: a set that passes may still be infeasible.
+
+Before the lengths, the support: the free bodies (objects, floating robots) joined to each other
+by the contacts form groups, and a group that no contact joins to a fixed robot or the
+environment receives no external force but gravity, so with a non-zero gravity and mass it
+cannot be in static equilibrium (a box let go of, a humanoid with no foot on the floor).
 """
 import itertools
 
@@ -30,6 +35,9 @@ class ReachBounds:
 
     def unreachable(self, contacts) -> str | None:
         """Why no configuration closes these contacts, or None when the bounds allow it."""
+        unsupported = self.unsupported(contacts)
+        if unsupported:
+            return unsupported
         names, position, edges = self._graph(contacts)
         count = len(names)
         if count < 2:
@@ -47,6 +55,35 @@ class ReachBounds:
                 return (f"{names[i]} and {names[k]} are {apart:.3f} m apart, but their links and "
                         f"the contacts {', '.join(c.id for c in contacts)} reach at most "
                         f"{span[i, k]:.3f} m")
+        return None
+
+    def unsupported(self, contacts) -> str | None:
+        """Why a group of free bodies cannot be balanced (no contact leads to the world), or
+        None. Only with gravity and a group that has mass."""
+        system = self.system
+        if not np.any(system.model.gravity.linear):
+            return None
+        group = {name: name for name in system.entities}   # union-find over entities
+
+        def root(name):
+            while group[name] != name:
+                name = group[name]
+            return name
+
+        for contact in contacts:
+            group[root(contact.a.entity)] = root(contact.b.entity)
+        anchored = {root(name) for name, entity in system.entities.items()
+                    if not entity.root_joint_id}
+        free = [name for name, entity in system.entities.items()
+                if entity.root_joint_id and root(name) not in anchored]
+        for name in free:
+            members = [other for other in free if root(other) == root(name)]
+            if sum(system.entities[m].mass for m in members) > 0.0:
+                return (f"{' and '.join(repr(m) for m in members)} "
+                        f"{'rest' if len(members) > 1 else 'rests'} on no contact that leads to a "
+                        f"fixed robot or the environment (contacts "
+                        f"{', '.join(c.id for c in contacts) or 'none'}): nothing balances "
+                        f"{'their' if len(members) > 1 else 'its'} weight")
         return None
 
     def _graph(self, contacts):

@@ -32,13 +32,16 @@ def build_result(system, request, nlp, x, status, solver, goal, margin) -> dict:
 def _entity(system, kin, torque, entity):
     model = system.model
     base = kin.joint_placements[entity.root_joint_id] if entity.root_joint_id else entity.base
-    return {
+    out = {
         "kind": entity.kind,
         "model": entity.model_label,
         "base": se3_to_pose(base),
         "joints": {name: float(kin.q[model.joints[j].idx_q]) for name, j in entity.actuated_joints},
         "torques": {name: float(torque[model.joints[j].idx_v]) for name, j in entity.actuated_joints},
     }
+    if entity.locked_joints:
+        out["locked_joints"] = dict(entity.locked_joints)
+    return out
 
 
 def _surface(surface):

@@ -12,6 +12,7 @@ coal/assimp, with the URDF's `scale`) becomes its convex hull (coal, Qhull), cac
 each hull once per process. Every surface must lie on its link: its centre within
 SURFACE_TOLERANCE of the link's collision geometry (INVALID_SCENARIO otherwise).
 """
+import fnmatch
 import os
 import threading
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ import pinocchio as pin
 
 from . import errors
 from .errors import RequestError
+from .robot_model import lock_joints, srdf_disabled_pairs
 from .spatial import pose_to_se3
 
 KINDS = ("fixed_robot", "floating_robot", "object", "environment")
@@ -47,6 +49,7 @@ class Entity:
     actuated_joints: list = field(default_factory=list)  # (short name, joint id) of 1-dof joints
     root_joint_id: int = 0                               # free-flyer joint id, 0 if fixed
     mass: float = 0.0
+    locked_joints: dict = field(default_factory=dict)    # short name -> value (not variables)
 
 
 @dataclass
@@ -99,6 +102,7 @@ class System:
         self.model.name = self.name
         geometry = pin.GeometryModel()
         self._entity_of_frame: dict[int, str] = {}
+        self._srdf_exclusions: set = set()   # pairs of (entity, link) the entities' SRDFs disable
         for name, spec in scenario["entities"].items():
             geometry = self._append_entity(name, spec, library, geometry)
         # by name: appendModel puts the fixed frames of a new model before the others' movable ones
@@ -145,9 +149,17 @@ class System:
                     package_dirs=[str(base_dir)] if base_dir else [], mesh_loader=_MESH_LOADER)
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError on bad URDF
             raise RequestError(errors.INVALID_MODEL, field_name, f"not a valid URDF: {exc}")
+        locked = {str(k): float(v) for k, v in (spec.get("locked_joints") or {}).items()}
+        model, geom = lock_joints(model, geom, locked, f"entities/{name}/locked_joints")
         if kind in ("fixed_robot", "environment") and model.nv and kind == "environment":
             raise RequestError(errors.INVALID_MODEL, field_name,
                                "an environment model must have no movable joints")
+        if spec.get("srdf"):
+            links = {f.name for f in model.frames if f.type == pin.FrameType.BODY}
+            xml = library.read_model_file(spec["srdf"], f"entities/{name}/srdf")
+            self._srdf_exclusions.update(
+                frozenset([(name, a), (name, b)])
+                for a, b in srdf_disabled_pairs(xml, links, f"entities/{name}/srdf"))
         _prefix_names(model, geom, name)
         base = _pose(spec.get("base"), f"entities/{name}/base")
         mount = pin.SE3.Identity() if kind in FLOATING_KINDS else base
@@ -155,7 +167,7 @@ class System:
         self.model, geometry = pin.appendModel(self.model, model, geometry, geom, 0, mount)
         entity = Entity(name, kind, label, base,
                         joint_ids=list(range(first_new_joint, self.model.njoints)),
-                        mass=float(sum(i.mass for i in model.inertias)))
+                        mass=float(sum(i.mass for i in model.inertias)), locked_joints=locked)
         for joint_id in entity.joint_ids:
             joint = self.model.joints[joint_id]
             short = self.model.names[joint_id].split("/", 1)[1]
@@ -215,11 +227,13 @@ class System:
         return surface
 
     def _check_on_link(self, name, entity, link_name, link, placement):
-        """The surface's centre must be within SURFACE_TOLERANCE of its link's geometry."""
+        """The surface's centre must be within SURFACE_TOLERANCE of the geometry of its link's
+        rigid body (the link and the links fixed to it: a gripper's palm and, with its joints
+        locked, its fingers)."""
         centre = (link.placement * placement).translation  # in the carrying joint's frame
         own = [g for g in self.geometries if g.entity == entity and g.link == link_name]
-        body = own or [g for g in self.geometries
-                       if g.entity == entity and g.joint_id == link.parentJoint]
+        body = [g for g in self.geometries
+                if g.entity == entity and g.joint_id == link.parentJoint]
         if body:
             point = coal.Sphere(1e-9)
             request, result = coal.DistanceRequest(), coal.DistanceResult()
@@ -229,7 +243,8 @@ class System:
                                          coal.Transform3s(g.placement.rotation,
                                                           g.placement.translation),
                                          request, result) for g in body)
-            what = (f"the collision geometry of link {link_name!r}" if own else
+            what = (f"the collision geometry of link {link_name!r} and the links fixed to it"
+                    if own else
                     f"the collision geometry of the rigid body link {link_name!r} belongs to")
         else:
             distance = float(np.linalg.norm(centre - link.placement.translation))
@@ -251,7 +266,8 @@ class System:
             raise RequestError(errors.INVALID_SCENARIO, f"contacts/{contact_id}",
                                "both surfaces are on the same rigid body")
         mu = float(spec.get("mu", min(a.mu, b.mu)))
-        return Contact(contact_id, a, b, mu, a.adhesion)
+        # a hand's grip holds an object, the same hand on a table only pushes: per contact
+        return Contact(contact_id, a, b, mu, float(spec.get("adhesion", a.adhesion)))
 
     def _check_postures(self):
         for key in ("initial_posture", "final_posture"):
@@ -280,17 +296,28 @@ class System:
                 used[surface] = contact_id
 
     def _parse_exclusions(self, pairs):
-        excluded = set()
+        """The scenario's collision.exclude pairs (links may be shell patterns: `gripper_*`)
+        and the pairs the entities' SRDFs disable, as frozensets of two (entity, link)."""
+        excluded = set(self._srdf_exclusions)
         for index, pair in enumerate(pairs):
-            keys = []
-            for item in pair:
-                entity, _, link = str(item).partition("/")
-                if entity not in self.entities:
-                    raise RequestError(errors.UNKNOWN_ENTITY, f"collision/exclude/{index}",
-                                       f"unknown entity in {item!r}")
-                keys.append((entity, link))
-            excluded.add(frozenset(keys))
+            first, second = (self._matching_links(item, f"collision/exclude/{index}/{k}")
+                             for k, item in enumerate(pair))
+            excluded.update(frozenset([a, b]) for a in first for b in second if a != b)
         return excluded
+
+    def _matching_links(self, item, field_name):
+        """The (entity, link) of every link of an `entity/link-pattern` item."""
+        entity, _, pattern = str(item).partition("/")
+        if entity not in self.entities:
+            raise RequestError(errors.UNKNOWN_ENTITY, field_name, f"unknown entity in {item!r}")
+        links = sorted(f.name.split("/", 1)[1] for i, f in enumerate(self.model.frames)
+                       if f.type == pin.FrameType.BODY and self._entity_of_frame.get(i) == entity)
+        matched = [(entity, link) for link in links if fnmatch.fnmatchcase(link, pattern)]
+        if not matched:
+            raise RequestError(errors.UNKNOWN_LINK, field_name,
+                               f"no link of entity {entity!r} matches {pattern!r} "
+                               f"(its links: {', '.join(links)})")
+        return matched
 
     def _default_configuration(self) -> np.ndarray:
         q = pin.neutral(self.model)

@@ -3,7 +3,8 @@
 A local solver never proves that a posture does not exist; only the reach bounds do. So a result
 says which of these it is:
 
-  unreachable   the link lengths prove that no configuration closes the contacts (Ipopt not run)
+  unreachable   the link lengths, or a free body that no contact supports, prove that no
+                configuration closes the contacts in equilibrium (Ipopt not run)
   infeasible    Ipopt converged to a point of local infeasibility from every start it was given
   not_found     no start reached a valid point before a limit ended it: the iteration budget,
                 the stall rule, the collision rounds, or Ipopt giving up on its step
@@ -142,8 +143,8 @@ def message(status: str, attempts: list[Attempt], options: dict, worst: str,
 
 
 def unreachable_message(reason: str) -> str:
-    return (f"no configuration can close these contacts: {reason} (a proof from the link "
-            "lengths; Ipopt was not run)")
+    return (f"no configuration can close these contacts: {reason} (a proof from the model "
+            "alone; Ipopt was not run)")
 
 
 def worst_violation(nlp, x) -> str:
