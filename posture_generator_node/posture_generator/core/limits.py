@@ -400,7 +400,7 @@ def check_counts(scenario: dict, limits: Limits, prefix: str = "") -> None:
 
 
 def scan_scenario(scenario: dict, library, limits: Limits, prefix: str = "") -> ScenarioShape:
-    """Check counts, read every model (through `library.resolve_model`: path rules), check the
+    """Check counts, read every model and SRDF (through the library: path rules), check the
     sizes, the surfaces' entities and links and the contacts' surfaces; the ScenarioShape.
 
     Raises RequestError: PROBLEM_TOO_LARGE, PATH_NOT_ALLOWED, INVALID_MODEL, UNKNOWN_ENTITY,
@@ -418,6 +418,9 @@ def scan_scenario(scenario: dict, library, limits: Limits, prefix: str = "") -> 
             raise RequestError(PROBLEM_TOO_LARGE, f"{prefix}entities",
                                f"the scenario has more than {limits.max_links} links, more than "
                                f"this node accepts (max_links = {limits.max_links})")
+        if entity.get("srdf"):   # by the same path rules, and XML with a <robot> root
+            where = f"{prefix}entities/{name}/srdf"
+            robot_xml(library.read_model_file(entity["srdf"], where), where, "SRDF")
         shape.kinds[name] = entity["kind"]
         shape.models[name] = model
     shape.check_size(limits)
