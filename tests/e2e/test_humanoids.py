@@ -112,6 +112,18 @@ def assert_feet_stay(result):
             assert abs(location["y"] - initial[foot]["y"]) < 1e-6
 
 
+def planned(client, events, name, strategy, expected):
+    """The plan of a named scenario: the goal reached through the `expected` contact sets, every
+    posture verified, the last one within the goal's tolerance."""
+    result, _ = plan(client, events, {"scenario": name, "strategy": strategy},
+                     f"{name}-{strategy}")
+    assert result["status"] == "goal_reached", summary(result)
+    assert sequence(result) == expected, summary(result)
+    verified(result)
+    assert_goal(result, name)
+    return result
+
+
 def self_collision_pairs(posture, entity):
     return [p for p in posture["result"]["collision"]["pairs"]
             if p["a"]["entity"] == entity and p["b"]["entity"] == entity]
@@ -120,13 +132,9 @@ def self_collision_pairs(posture, entity):
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_talos_takes_the_box_from_the_table_and_hands_it_over(ros_client, events, strategy):
-    result, _ = plan(ros_client, events, {"scenario": "talos_box_handover",
-                                          "strategy": strategy}, f"talos-handover-{strategy}")
-    assert result["status"] == "goal_reached", summary(result)
-    assert sequence(result) == [["C0", "L", "R"], ["C0", "C1", "L", "R"], ["C1", "L", "R"],
-                                ["C1", "C2", "L", "R"], ["C2", "L", "R"]], summary(result)
-    verified(result)
-    assert_goal(result, "talos_box_handover")
+    result = planned(ros_client, events, "talos_box_handover", strategy,
+                     [["C0", "L", "R"], ["C0", "C1", "L", "R"], ["C1", "L", "R"],
+                      ["C1", "C2", "L", "R"], ["C2", "L", "R"]])
     assert_feet_stay(result)
     # the self-collisions of a 52-mesh humanoid were constrained, not left out
     assert all(self_collision_pairs(p, "talos") for p in result["postures"])
@@ -139,12 +147,8 @@ def test_talos_takes_the_box_from_the_table_and_hands_it_over(ros_client, events
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_talos_leans_on_the_table_to_reach_the_goal(ros_client, events, strategy):
-    result, own = plan(ros_client, events, {"scenario": "talos_lean_and_reach",
-                                            "strategy": strategy}, f"talos-lean-{strategy}")
-    assert result["status"] == "goal_reached", summary(result)
-    assert sequence(result) == [["C1", "L", "R"], ["C1", "H", "L", "R"]], summary(result)
-    verified(result)
-    assert_goal(result, "talos_lean_and_reach")
+    result = planned(ros_client, events, "talos_lean_and_reach", strategy,
+                     [["C1", "L", "R"], ["C1", "H", "L", "R"]])
     assert_feet_stay(result)
     # standing, the box stays far from the goal: the support contact is what lets it reach
     goal = scenario("talos_lean_and_reach")["goal"]
@@ -178,12 +182,8 @@ def test_without_the_table_talos_has_no_plan(ros_client, events, strategy):
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_talos_takes_one_step_to_a_goal_for_its_base(ros_client, events, strategy):
-    result, _ = plan(ros_client, events, {"scenario": "talos_one_step", "strategy": strategy},
-                     f"talos-step-{strategy}")
-    assert result["status"] == "goal_reached", summary(result)
-    assert sequence(result) == [["L", "R"], ["L"], ["L", "R2"]], summary(result)
-    verified(result)
-    assert_goal(result, "talos_one_step")
+    result = planned(ros_client, events, "talos_one_step", strategy,
+                     [["L", "R"], ["L"], ["L", "R2"]])
     # the right foot was lifted and put down elsewhere: a step forward, the left foot still
     right, left = locations(result, "R")[0], locations(result, "L")
     stepped = locations(result, "R2")[-1]
@@ -198,13 +198,8 @@ def test_talos_takes_one_step_to_a_goal_for_its_base(ros_client, events, strateg
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_baxter_hands_the_box_from_one_gripper_to_the_other(ros_client, events, strategy):
-    result, _ = plan(ros_client, events, {"scenario": "baxter_box_handover",
-                                          "strategy": strategy}, f"baxter-{strategy}")
-    assert result["status"] == "goal_reached", summary(result)
-    assert sequence(result) == [["C0"], ["C0", "C1"], ["C1"], ["C1", "C2"], ["C2"]], \
-        summary(result)
-    verified(result)
-    assert_goal(result, "baxter_box_handover")
+    result = planned(ros_client, events, "baxter_box_handover", strategy,
+                     [["C0"], ["C0", "C1"], ["C1"], ["C1", "C2"], ["C2"]])
     # the two arms close to each other at the hand-over, and the check saw it
     assert self_collision_pairs(result["postures"][3], "baxter")
     assert all("locked_joints" in p["result"]["entities"]["baxter"] for p in result["postures"])
