@@ -12,14 +12,17 @@ description: >
   body with its palm). Talos holds a 0.5 kg box (objects/box.urdf) in its left hand (C1: on the
   box's top face, a grip of 100 N) and must bring it within 0.05 m of (1.5, 0.3, 0.9), 1.5 m in
   front of its feet, which stay where they are (keep_contacts). Standing, the box gets no further
-  than about 1.35 to 1.37 m (with 800 to 1500 iterations of the objective phase): the centre of
-  mass must stay over the feet. A table stands in front of its right hand (top at 0.75 m, centred
-  at (0.75, -0.45)); the right hand placed on it (H: a robot-environment support contact, friction
+  than 1.33 to 1.37 m (with 800 to 1500 iterations of the objective phase): the centre of mass
+  must stay over the feet. A table stands in front of its right hand (top at 0.75 m, centred at
+  (0.75, -0.45)); the right hand placed on it (H: a robot-environment support contact, friction
   0.6, no adhesion) carries part of the weight, and Talos leans far enough: {C1,L,R} ->
   {C1,H,L,R}, where the box reaches the goal. Without the table there is no support to add and the
   planner answers no_plan at once (letting go of the box is refused: nothing supports it). The
   objective phase gets 300 iterations (solver_options): with the default 60 the supported posture
-  stopped 0.06 m short of the goal.
+  stopped 0.06 m short of the goal. The right arm's starting guess reaches out towards the table,
+  where it will lean: with the half_sitting guess the supported posture stopped at a local optimum
+  short of the goal in 4 of 20 plans whose goal was moved by micrometres (bench/bench_robots.py
+  measures this).
 entities:
   talos:                        # floating base: its root link base_link hangs from a free flyer
     kind: floating_robot
@@ -28,11 +31,12 @@ entities:
     base: {position: [0.009, 0.0, 1.01927], quaternion: [0.0, 0.0, 0.0, 1.0]}
     locked_joints: {head_1_joint: 0.0, head_2_joint: 0.0, gripper_left_joint: 0.0,
                     gripper_right_joint: 0.0}
-    initial_joints:             # the SRDF's half_sitting
+    initial_joints:             # the SRDF's half_sitting, the right arm out towards the table
       {arm_left_1_joint: 0.25847, arm_left_2_joint: 0.173046, arm_left_3_joint: -0.0002,
-       arm_left_4_joint: -0.525366, arm_left_7_joint: 0.1, arm_right_1_joint: -0.25847,
-       arm_right_2_joint: -0.173046, arm_right_3_joint: 0.0002, arm_right_4_joint: -0.525366,
-       arm_right_7_joint: 0.1, leg_left_3_joint: -0.411354, leg_left_4_joint: 0.859395,
+       arm_left_4_joint: -0.525366, arm_left_7_joint: 0.1, arm_right_1_joint: 0.672,
+       arm_right_2_joint: -2.88, arm_right_3_joint: -0.775, arm_right_4_joint: -0.508,
+       arm_right_5_joint: -1.143, arm_right_6_joint: 1.36, arm_right_7_joint: 0.698,
+       leg_left_3_joint: -0.411354, leg_left_4_joint: 0.859395,
        leg_left_5_joint: -0.448041, leg_left_6_joint: -0.001708, leg_right_3_joint: -0.411354,
        leg_right_4_joint: 0.859395, leg_right_5_joint: -0.448041, leg_right_6_joint: -0.001708,
        torso_2_joint: 0.006761}

@@ -7,8 +7,8 @@ description: >
   by 9 cm). It stands in the SRDF's half_sitting with its soles (the feet's collision boxes,
   friction 0.8, no adhesion) on the floor at (0, +-0.085), where initial_locations puts them.
   Every posture balances the floating base: the foot forces carry the weight, which the free
-  flyer's six torque rows being zero expresses. Its floating base must end within 0.05 m of (0.4,
-  0.0, 0.95), 0.4 m ahead of where it stands: a goal for the robot's own root frame (goal.object
+  flyer's six torque rows being zero expresses. Its floating base must end within 0.05 m of (0.35,
+  0.0, 0.95), 0.35 m ahead of where it stands: a goal for the robot's own root frame (goal.object
   names the floating robot). On both feet the base gets no further than about 0.22 m ahead (1500
   iterations of the objective phase: the centre of mass must stay over the soles), so Talos steps:
   it shifts its weight onto the left foot and lifts the right one ({L}), then puts it down ahead
@@ -16,7 +16,10 @@ description: >
   base over both feet: {L,R} -> {L} -> {L,R2}. R2 joins the same two surfaces as R; a posture uses
   a surface once, so R and R2 never coexist, and since the search never re-enters a visited
   contact set, the step has to be a contact of its own: {L,R2} is new where {L,R} would be a
-  return.
+  return. The objective phase gets 300 iterations (solver_options): the step moves a foot by about
+  0.5 m, and with the default 60 the plan ended short of the goal in 2 of 12 plans whose goal was
+  moved by micrometres (none of 12 with 300; with the goal 0.4 m ahead, 2 of 20 even with 300).
+  bench/bench_robots.py measures this.
 entities:
   talos:                        # floating base: its root link base_link hangs from a free flyer
     kind: floating_robot
@@ -75,6 +78,7 @@ initial_locations:
 final_posture: [L, R2]
 goal:
   object: talos
-  position: [0.4, 0.0, 0.95]
+  position: [0.35, 0.0, 0.95]
   tolerance: 0.05
 weights: {object_distance: 100.0, torque: 1.0e-5}
+solver_options: {optimization_iterations: 300}

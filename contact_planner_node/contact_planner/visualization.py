@@ -516,7 +516,9 @@ class PostureVisualizer:
 
     def joint_states(self, result: dict, *, stamp=None) -> list:
         """One ``sensor_msgs/JointState`` per robot entity: names ``<entity>/<joint>``,
-        positions, and efforts = the posture's static joint torques."""
+        positions, and efforts = the posture's static joint torques; locked joints (the
+        scenario's locked_joints) follow with their positions and an effort of NaN (not
+        computed), so that a robot_state_publisher gets every joint of the URDF."""
         from sensor_msgs.msg import JointState
 
         messages = []
@@ -528,10 +530,11 @@ class PostureVisualizer:
             msg = JointState()
             msg.header.stamp = _stamp(stamp)
             msg.header.frame_id = FRAME_ID
-            msg.name = [f"{name}/{j}" for j in joints]
-            msg.position = [float(v) for v in joints.values()]
+            locked = entity.get("locked_joints") or {}
+            msg.name = [f"{name}/{j}" for j in (*joints, *locked)]
+            msg.position = [float(v) for v in (*joints.values(), *locked.values())]
             if joints and all(j in torques for j in joints):
-                msg.effort = [float(torques[j]) for j in joints]
+                msg.effort = [float(torques[j]) for j in joints] + [math.nan] * len(locked)
             messages.append(msg)
         return messages
 
