@@ -8,8 +8,8 @@ example-robot-data (PyPI `example-robot-data`, a cmeel wheel, pinned in requirem
 installs its robots under <site-packages>/cmeel.prefix/share/example-robot-data/robots/. Its
 URDFs name their meshes `package://example-robot-data/robots/<robot>/meshes/...`. This folder
 mirrors that layout (config/example-robot-data/robots/...), so that with `config` as a model
-directory the URIs resolve inside it. Only the URDFs, the collision meshes and the licence files
-are copied (under 0.5 MB); the visual meshes (.dae, about 17 MB) are not, because the posture
+directory the URIs resolve inside it. Only the URDFs, the SRDFs, the collision meshes and the
+licence files are copied (2.4 MB); the visual meshes (tens of MB) are not, because the posture
 generator reads collision geometry only. The copies are byte-identical to the wheel's
 (tests/unit/test_scenario_files.py checks it when the wheel is installed).
 """
