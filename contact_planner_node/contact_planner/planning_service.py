@@ -10,8 +10,9 @@ Request (msgs_schemas/schemas/plan_contacts_request.schema.json): ``scenario`` (
 ``system`` (an inline scenario), and optionally ``initial_posture``, ``final_posture``, ``goal``
 ({object, position, tolerance, quaternion}), ``strategy`` (greedy | optimal), ``weights``
 ({object_distance, torque}), ``n_min``, ``final_match`` (exact | superset), ``budgets``
-({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options)
-and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
+({max_nodes, max_postures, time_limit_s}), ``solver_options`` (the posture requests' options),
+``motions`` (default true: a motion for every transition, see docs/contracts.md "Motions"),
+``motion_options`` and ``request_id``. Whatever is missing comes from the scenario; ``{"scenario":
 "seed_s2_two_platforms", "strategy": "greedy"}`` is complete. Without a time budget the
 service's ``default_time_limit_s`` applies; without a request_id one is generated.
 
@@ -163,7 +164,8 @@ class PlanningService:
         for key in ("final_match", "keep_contacts"):   # the scenario's, unless the request's
             if key in scenario:
                 problem[key] = scenario[key]
-        for key in ("strategy", "n_min", "final_match", "keep_contacts"):
+        for key in ("strategy", "n_min", "final_match", "keep_contacts", "motions",
+                    "motion_options"):
             if key in request:
                 problem[key] = request[key]
         problem["request_id"] = request.get("request_id") or uuid.uuid4().hex[:12]

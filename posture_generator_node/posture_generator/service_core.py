@@ -39,6 +39,7 @@ import math
 import os
 import threading
 import traceback
+import weakref
 from pathlib import Path
 
 from .core import ModelLibrary, PostureGenerator, RequestError, System
@@ -46,6 +47,7 @@ from .core import errors
 from .core.generator import DEFAULT_OPTIONS
 from .core.limits import Limits, check_values, scan_scenario
 from .core.schemas import validate
+from .motion import MotionOptions, MotionPlanner, PostureState
 
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
@@ -244,6 +246,9 @@ def canonical_json(value) -> str:
 # --------------------------------------------------------------------------------------------
 # The service
 # --------------------------------------------------------------------------------------------
+INLINE_COMPILE_AFTER = 3   # requests of one inline system before its model is compiled
+
+
 class PostureService:
     """SolvePosture without ROS. One instance per node; `handle` is thread-safe (serialised)."""
 
@@ -256,6 +261,8 @@ class PostureService:
         self.limits = limits or Limits()
         self.max_solve_time_s = float(max_solve_time_s)
         self._generators: collections.OrderedDict = collections.OrderedDict()
+        # one MotionPlanner per cached System (kept while its System is)
+        self._motion_planners: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
         self.stats = collections.Counter()
 
@@ -271,6 +278,8 @@ class PostureService:
                 generator = self._generator_for(request)
                 clamped = self._clamp_time_limit(request)
                 result = generator.solve(request)
+                if "motion" in request and result.get("status") == "solved":
+                    result["motion"] = self._motion(generator.system, request, result)
                 text = self._dump_result(result)
             except RequestError as exc:
                 self.stats["refused"] += 1
@@ -288,6 +297,50 @@ class PostureService:
                 message += (f" (options/time_limit_s {clamped:g} s clamped to "
                             f"max_solve_time_s = {self.max_solve_time_s:g} s)")
             return True, "", message, text
+
+    def handle_motion(self, request_json):
+        """PlanMotion: (success, error_code, message, motion_json) for two postures."""
+        with self._lock:
+            try:
+                request = parse_json_request(request_json, self.max_request_bytes,
+                                             field="request_json",
+                                             max_depth=self.limits.max_json_depth)
+                validate(request, "plan_motion_request")
+                for side in ("from", "to"):   # a whole result may be given: its own motion
+                    request[side].pop("motion", None)   # is not read (nor its nanoseconds)
+                check_values(request)
+                contacts = sorted({c["id"] for side in ("from", "to")
+                                   for c in request[side]["contacts"]})
+                system = self._generator_for({**request, "contacts": contacts}).system
+                planner = self._motion_planner(system)
+                options = MotionOptions.from_dict(request.get("options"), "options")
+                start = PostureState.from_result(system, request["from"], "from")
+                goal = PostureState.from_result(system, request["to"], "to")
+                motion = planner.plan(start, goal, options)
+                text = self._dump_result(motion)
+            except RequestError as exc:
+                self.stats["refused"] += 1
+                return False, exc.code, _message(exc), ""
+            except Exception as exc:  # never let a request crash the node
+                _log.error("internal error while planning a motion:\n%s", traceback.format_exc())
+                return (False, errors.INTERNAL_ERROR,
+                        _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
+            return True, "", f"motion {motion['status']}: {motion['message']}", text
+
+    def _motion_planner(self, system) -> MotionPlanner:
+        planner = self._motion_planners.get(system)
+        if planner is None:
+            planner = self._motion_planners[system] = MotionPlanner(system)
+        return planner
+
+    def _motion(self, system, request, result) -> dict:
+        """The motion from the request's `motion.from` posture to the solved one."""
+        spec = request["motion"]
+        planner = self._motion_planner(system)
+        options = MotionOptions.from_dict(spec.get("options"), "motion/options")
+        start = PostureState.from_result(system, spec["from"], "motion/from")
+        goal = PostureState.from_result(system, result, "result")
+        return planner.plan(start, goal, options, margin=result["collision"]["margin"])
 
     def cached_systems(self) -> list:
         with self._lock:
@@ -336,7 +389,9 @@ class PostureService:
         shape = scan_scenario(scenario, self.library, self.limits, prefix)
         shape.check_posture(scenario, request["contacts"], "contacts")
         system = _with_field_prefix(lambda: System(scenario, self.library), prefix.rstrip("/"))
-        generator = PostureGenerator(system)
+        # Compiled derivatives (core/compiled.py): a scenario file's model at once, an inline
+        # system's once it comes back, so that one-off systems do not each start a compile.
+        generator = PostureGenerator(system, compile_after=INLINE_COMPILE_AFTER if prefix else 1)
         self._generators[key] = (generator, shape)
         while len(self._generators) > self.cache_size:
             self._generators.popitem(last=False)

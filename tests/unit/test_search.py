@@ -126,7 +126,7 @@ def check_plan_shape(out, problem, solver):
     assert set(out["statistics"]) == {"nodes_expanded", "postures_solved", "feasible",
                                       "infeasible", "backtracks", "wall_time_s",
                                       "peak_stored_nodes", "solver_calls", "refused", "retried",
-                                      "retried_solved"}
+                                      "retried_solved", "motions_not_found"}
     st_ = out["statistics"]
     assert st_["postures_solved"] == len(solver.requests) == st_["feasible"] + st_["infeasible"]
     assert st_["infeasible"] == sum(st_["refused"].values())
@@ -677,6 +677,23 @@ def test_a_child_refused_without_proof_is_retried_before_no_plan(strategy, statu
     st_ = out["statistics"]
     assert st_["retried"] == 1 and st_["retried_solved"] == 1
     assert st_["refused"][status if status != "solver_error" else "other"] >= 1
+    check_plan_shape(out, problem, solver)
+    check_events(events, out, problem)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "optimal"])
+def test_a_plan_through_retried_children_keeps_its_whole_path(strategy):
+    """Every posture after the root refused at first: the retried children are stored under
+    parents the search had already released, and the plan must still lead back to the root
+    (the best partial node, which alone stays pinned, is the root here)."""
+    table = {("C1",): (0.1, 0.0), ("C1", "C2"): (3.0, 0.0), ("C2",): (0.0, 0.0)}
+    problem = make_problem(arm_contacts(2), ["C1"], ["C2"], strategy)
+    solver = Stubborn(table, hard=[("C1", "C2"), ("C2",)])
+    events = []
+    out = plan(problem, solver, events.append)
+    assert out["status"] == "goal_reached", out["message"]
+    assert seq(out) == [("C1",), ("C1", "C2"), ("C2",)]
+    assert [e["contacts"] for e in retries(events)] == [["C1", "C2"], ["C2"]]
     check_plan_shape(out, problem, solver)
     check_events(events, out, problem)
 

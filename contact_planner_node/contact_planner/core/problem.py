@@ -64,6 +64,10 @@ class PlanningProblem:
     final_match: str = SUPERSET
     # contacts of the initial posture that no transition removes (feet that stay put)
     keep_contacts: frozenset = frozenset()
+    # plan a motion for every transition (the child requests carry the parent posture and these
+    # options; a child whose motion is not found is refused); False: postures only
+    motions: bool = True
+    motion_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
@@ -134,6 +138,10 @@ class PlanningProblem:
                     for k in ("x", "y", "theta")):
                 raise ProblemError(f"initial_locations.{cid}",
                                    "must be {x, y, theta} with finite numbers")
+        if not isinstance(self.motions, bool):
+            raise ProblemError("motions", "must be true or false")
+        if not isinstance(self.motion_options, dict):
+            raise ProblemError("motion_options", "must be an object")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -144,7 +152,8 @@ class PlanningProblem:
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
         weights {object_distance, torque}, strategy, n_min, final_match,
         budgets {max_nodes, max_postures, time_limit_s}, options, retry_options (absent: the
-        defaults, null: no retries), initial_locations, keep_contacts, request_id.
+        defaults, null: no retries), initial_locations, keep_contacts, request_id, motions,
+        motion_options.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -212,7 +221,9 @@ class PlanningProblem:
                       request_id=str(d.get("request_id", "")),
                       final_match=d.get("final_match", SUPERSET),
                       keep_contacts=frozenset(_contact_ids(pick("keep_contacts", []),
-                                                           "keep_contacts")))
+                                                           "keep_contacts")),
+                      motions=d.get("motions", True),
+                      motion_options=dict(d.get("motion_options") or {}))
         problem.validate()
         return problem
 

@@ -71,10 +71,10 @@ def s1_generator():
 def test_perturbed_starts_are_within_limits_and_the_same_for_the_same_request(s1_generator):
     system = s1_generator.system
     q = system.q_default
-    starts = list(s1_generator._starts(q, restarts=3))
+    starts = list(s1_generator._strategy._starts(q, restarts=3))
     assert [label for label, _ in starts] == ["request's guess", "perturbed guess 1",
                                               "perturbed guess 2", "perturbed guess 3"]
-    again = list(s1_generator._starts(q, restarts=3))
+    again = list(s1_generator._strategy._starts(q, restarts=3))
     model = system.model
     for (_, a), (_, b) in zip(starts, again):
         assert np.array_equal(a, b)
@@ -89,5 +89,5 @@ def test_a_guess_other_than_the_scenarios_restarts_from_the_scenarios_first(s1_g
     system = s1_generator.system
     q = system.q_default.copy()
     q[system.model.joints[system.model.getJointId("platform/left_a1")].idx_q] += 0.3
-    labels = [label for label, _ in s1_generator._starts(q, restarts=2)]
+    labels = [label for label, _ in s1_generator._strategy._starts(q, restarts=2)]
     assert labels == ["request's guess", "scenario's guess", "perturbed guess 1"]
