@@ -27,7 +27,12 @@ CONFIG = REPO / "config"
 SCENARIOS = sorted(p.stem for p in (CONFIG / "scenarios").glob("*.yaml"))
 CASES = {"s1_C1_C2": ("seed_s1_one_platform", ["C1", "C2"]),
          "s2_C2_C3": ("seed_s2_two_platforms", ["C2", "C3"]),
-         "biped_L_R": ("biped_standing", ["L", "R"])}
+         "biped_L_R": ("biped_standing", ["L", "R"]),
+         # a reduced model (locked joints) on a free flyer: Talos's feet and a hand on the box,
+         # its step (the goal on the robot's own base), Baxter's two grippers on the box
+         "talos_C0_L_R": ("talos_box_handover", ["C0", "L", "R"]),
+         "talos_step_L": ("talos_one_step", ["L"]),
+         "baxter_C0_C1": ("baxter_box_handover", ["C0", "C1"])}
 FD_STEP = 1e-6
 
 
