@@ -123,3 +123,4 @@ goal:
   position: [0.05, -0.75, 0.85]
   tolerance: 0.05
 weights: {object_distance: 100.0, torque: 1.0e-5}
+solver_options: {optimization_iterations: 60, hessian: limited-memory}

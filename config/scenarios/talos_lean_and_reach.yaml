@@ -18,8 +18,8 @@ description: >
   0.6, no adhesion) carries part of the weight, and Talos leans far enough: {C1,L,R} ->
   {C1,H,L,R}, where the box reaches the goal. Without the table there is no support to add and the
   planner answers no_plan at once (letting go of the box is refused: nothing supports it). The
-  objective phase gets 300 iterations (solver_options): with the default 60 the supported posture
-  stopped 0.06 m short of the goal. The right arm's starting guess reaches out towards the table,
+  objective phase gets 300 iterations (solver_options; today's default): with the former default
+  60 (SR1 steps) the supported posture stopped 0.06 m short of the goal. The right arm's starting guess reaches out towards the table,
   where it will lean: with the half_sitting guess the supported posture stopped at a local optimum
   short of the goal in 4 of 20 plans whose goal was moved by micrometres (bench/bench_robots.py
   measures this).
@@ -125,4 +125,4 @@ goal:
   position: [1.5, 0.3, 0.9]
   tolerance: 0.05
 weights: {object_distance: 100.0, torque: 1.0e-5}
-solver_options: {optimization_iterations: 300}
+solver_options: {optimization_iterations: 300, hessian: limited-memory}

@@ -16,8 +16,8 @@ description: >
   base over both feet: {L,R} -> {L} -> {L,R2}. R2 joins the same two surfaces as R; a posture uses
   a surface once, so R and R2 never coexist, and since the search never re-enters a visited
   contact set, the step has to be a contact of its own: {L,R2} is new where {L,R} would be a
-  return. The objective phase gets 300 iterations (solver_options): the step moves a foot by about
-  0.5 m, and with the default 60 the plan ended short of the goal in 2 of 12 plans whose goal was
+  return. The objective phase gets 300 iterations (solver_options; today's default): the step moves a foot
+  by about 0.5 m, and with the former default 60 (SR1 steps) the plan ended short of the goal in 2 of 12 plans whose goal was
   moved by micrometres (none of 12 with 300; with the goal 0.4 m ahead, 2 of 20 even with 300).
   bench/bench_robots.py measures this.
 entities:
@@ -81,4 +81,4 @@ goal:
   position: [0.35, 0.0, 0.95]
   tolerance: 0.05
 weights: {object_distance: 100.0, torque: 1.0e-5}
-solver_options: {optimization_iterations: 300}
+solver_options: {optimization_iterations: 300, hessian: limited-memory}
