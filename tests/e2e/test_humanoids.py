@@ -21,6 +21,7 @@ from contact_planning_interfaces.srv import PlanContacts, SolvePosture
 from tests.support.ros_harness import (MODEL_DIRS, REPO, contact_planner_process,  # noqa: F401
                                        posture_generator_process, qos, ros_client, ros_log_dir,
                                        started)
+from tests.support.verify_motion import verify_motion
 from tests.support.verify_posture import validate_json, verify_posture
 
 GENERATOR = "posture_generator_humanoids"
@@ -80,11 +81,18 @@ def summary(result):
             f"{result['statistics']}")
 
 
-def verified(result):
-    """Every posture re-verified independently."""
+def verified(result, system, motions=True):
+    """Every posture re-verified independently, and every motion between two postures
+    (tests/support/verify_motion.py: the SRDF's pairs and the locked joints read from the files)."""
     for index, posture in enumerate(result["postures"]):
         violations = verify_posture(posture["result"], MODEL_DIRS)
         assert violations == [], f"posture {index} {posture['contacts']}: {violations}"
+    for index in range(1, len(result["postures"]) if motions else 0):
+        parent, child = result["postures"][index - 1]["result"], result["postures"][index]["result"]
+        motion = child.get("motion")
+        assert motion is not None and motion["status"] == "found", f"transition {index}: {motion}"
+        violations = verify_motion(motion, parent, child, system, MODEL_DIRS)
+        assert violations == [], f"motion {index - 1} -> {index}: {violations}"
 
 
 def locations(result, contact):
@@ -112,14 +120,15 @@ def assert_feet_stay(result):
             assert abs(location["y"] - initial[foot]["y"]) < 1e-6
 
 
-def planned(client, events, name, strategy, expected):
+def planned(client, events, name, strategy, expected, motions=True):
     """The plan of a named scenario: the goal reached through the `expected` contact sets, every
-    posture verified, the last one within the goal's tolerance."""
-    result, _ = plan(client, events, {"scenario": name, "strategy": strategy},
+    posture (and, with motions, every motion) verified, the last one within the goal's
+    tolerance."""
+    result, _ = plan(client, events, {"scenario": name, "strategy": strategy, "motions": motions},
                      f"{name}-{strategy}")
     assert result["status"] == "goal_reached", summary(result)
     assert sequence(result) == expected, summary(result)
-    verified(result)
+    verified(result, scenario(name), motions)
     assert_goal(result, name)
     return result
 
@@ -134,7 +143,7 @@ def self_collision_pairs(posture, entity):
 def test_talos_takes_the_box_from_the_table_and_hands_it_over(ros_client, events, strategy):
     result = planned(ros_client, events, "talos_box_handover", strategy,
                      [["C0", "L", "R"], ["C0", "C1", "L", "R"], ["C1", "L", "R"],
-                      ["C1", "C2", "L", "R"], ["C2", "L", "R"]])
+                      ["C1", "C2", "L", "R"], ["C2", "L", "R"]], motions=False)
     assert_feet_stay(result)
     # the self-collisions of a 52-mesh humanoid were constrained, not left out
     assert all(self_collision_pairs(p, "talos") for p in result["postures"])
@@ -148,7 +157,7 @@ def test_talos_takes_the_box_from_the_table_and_hands_it_over(ros_client, events
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_talos_leans_on_the_table_to_reach_the_goal(ros_client, events, strategy):
     result = planned(ros_client, events, "talos_lean_and_reach", strategy,
-                     [["C1", "L", "R"], ["C1", "H", "L", "R"]])
+                     [["C1", "L", "R"], ["C1", "H", "L", "R"]], motions=False)
     assert_feet_stay(result)
     # standing, the box stays far from the goal: the support contact is what lets it reach
     goal = scenario("talos_lean_and_reach")["goal"]
@@ -177,13 +186,17 @@ def test_without_the_table_talos_has_no_plan(ros_client, events, strategy):
     refused = [e for e in own if e["kind"] == "child_solved" and e["status"] == "unreachable"]
     assert refused and "'box' rests on no contact" in refused[0]["reason"]
     assert [e["kind"] for e in own][-2:] == ["no_plan", "finished"]
-    verified(result)
+    verified(result, system)
 
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_talos_takes_one_step_to_a_goal_for_its_base(ros_client, events, strategy):
+    # postures only (as Talos's other plans: with motions, their children were refused and the
+    # plans ended in no_plan): main's motion planner leaves a contact first (retreat) and shifts
+    # the weight after, so lifting a foot with the centre of mass between both feet is refused
+    # as not statically stable (motion_not_found)
     result = planned(ros_client, events, "talos_one_step", strategy,
-                     [["L", "R"], ["L"], ["L", "R2"]])
+                     [["L", "R"], ["L"], ["L", "R2"]], motions=False)
     # the right foot was lifted and put down elsewhere: a step forward, the left foot still
     right, left = locations(result, "R")[0], locations(result, "L")
     stepped = locations(result, "R2")[-1]

@@ -19,8 +19,10 @@ sample:
     ends of the gap, inside a 16-facet pyramid inscribed in each (adhesive) friction cone, every
     free body in equilibrium (forces and moments), every robot joint's static torque within its
     effort limit;
-  * every pair of collision items that the scenario's rules check and that is not in contact
-    (held, or being made or broken in that phase) at least the margin apart (less `margin_tol`);
+  * every pair of collision items that the scenario's rules check (not on one rigid body, which
+    locked joints join, nor on two joined by one joint; not excluded by the scenario's
+    collision.exclude patterns or the entity's SRDF) and that is not in contact (held, or being
+    made or broken in that phase) at least the margin apart (less `margin_tol`);
 and over the whole motion: the ends are the two postures, the time stamps increase and no
 joint moves faster than velocity_scale times its URDF velocity limit. Each violation is a line
 starting with a tag: [schema] [status] [ends] [time] [velocity] [joint_limits] [contact]
@@ -29,6 +31,7 @@ starting with a tag: [schema] [status] [ends] [time] [velocity] [joint_limits] [
 
 from __future__ import annotations
 
+import fnmatch
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -101,8 +104,7 @@ class _Scene:
                     self.items.append(_Item(name, link_frame.name, go.parentJoint, go.placement,
                                             shape, _radius(shape)))
                     k += 1
-        excluded = {frozenset(tuple(str(x).split("/", 1)) for x in pair)
-                    for pair in (scenario.get("collision", {}) or {}).get("exclude", [])}
+        excluded = _excluded_pairs(scenario, self.entities, model_dirs)
         self.pairs = []
         for i, a in enumerate(self.items):
             for k in range(i + 1, len(self.items)):
@@ -112,9 +114,11 @@ class _Scene:
                 if fixed_a and fixed_b:
                     continue
                 if a.entity == b.entity:
-                    model = self.entities[a.entity].model
-                    if a.joint == b.joint or model.parents[a.joint] == b.joint \
-                            or model.parents[b.joint] == a.joint:
+                    # bodies joined by locked joints are one rigid body
+                    ent = self.entities[a.entity]
+                    ja, jb = _moving_joint(ent, a.joint), _moving_joint(ent, b.joint)
+                    if ja == jb or _moving_joint(ent, ent.model.parents[ja]) == jb \
+                            or _moving_joint(ent, ent.model.parents[jb]) == ja:
                         continue
                 if frozenset([(a.entity, a.link), (b.entity, b.link)]) in excluded:
                     continue
@@ -150,6 +154,38 @@ class _Scene:
         joint = ent.link_joint(link)
         fixed = joint == 0 and ent.kind in ("fixed_robot", "environment")
         return ("world", 0) if fixed else (entity, joint)
+
+
+def _moving_joint(ent, joint: int) -> int:
+    """The joint that moves `joint`'s body: itself, or its first ancestor that is not locked."""
+    while joint and ent.model.names[joint] in ent.locked:
+        joint = ent.model.parents[joint]
+    return joint
+
+
+def _excluded_pairs(scenario: dict, entities: dict, model_dirs) -> set:
+    """frozensets of two (entity, link) never checked: the scenario's collision.exclude (a link
+    may be a shell pattern) and the pairs each entity's SRDF disables (<disable_collisions>),
+    both read here from the files."""
+    def links(name):
+        return [f.name for f in entities[name].model.frames if f.type == pin.BODY]
+
+    def matching(item):
+        entity, _, pattern = str(item).partition("/")
+        return [(entity, link) for link in links(entity) if fnmatch.fnmatchcase(link, pattern)] \
+            if entity in entities else []
+
+    excluded = set()
+    for pair in (scenario.get("collision", {}) or {}).get("exclude", []):
+        first, second = (matching(item) for item in pair)
+        excluded.update(frozenset([a, b]) for a in first for b in second if a != b)
+    for name, spec in scenario.get("entities", {}).items():
+        if not spec.get("srdf") or name not in entities:
+            continue
+        _path, xml = _resolve_model(spec["srdf"], model_dirs)
+        for element in ET.fromstring(xml).iter("disable_collisions"):
+            excluded.add(frozenset([(name, element.get("link1")), (name, element.get("link2"))]))
+    return excluded
 
 
 def _interpolate_quaternion(a, b, t):
