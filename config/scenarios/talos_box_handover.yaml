@@ -124,3 +124,7 @@ goal:
   tolerance: 0.05
 weights: {object_distance: 100.0, torque: 1.0e-5}
 solver_options: {optimization_iterations: 60, hessian: limited-memory}
+# Postures only unless a request asks for motions: the motion planner leaves a foot or a hand
+# first and shifts the weight after, so its motions for a floating base are refused as not
+# statically stable (README, "Humanoids and dual-arm robots").
+motions: false

@@ -161,7 +161,7 @@ class PlanningService:
             notes += more if "time_limit_s" in asked else []   # the default's cap is no news
         problem["initial_locations"] = self._initial_locations(request, scenario,
                                                                problem["initial_posture"])
-        for key in ("final_match", "keep_contacts"):   # the scenario's, unless the request's
+        for key in ("final_match", "keep_contacts", "motions"):   # the scenario's, unless the request's
             if key in scenario:
                 problem[key] = scenario[key]
         for key in ("strategy", "n_min", "final_match", "keep_contacts", "motions",

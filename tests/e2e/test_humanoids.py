@@ -212,7 +212,7 @@ def test_talos_takes_one_step_to_a_goal_for_its_base(ros_client, events, strateg
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_baxter_hands_the_box_from_one_gripper_to_the_other(ros_client, events, strategy):
     result = planned(ros_client, events, "baxter_box_handover", strategy,
-                     [["C0"], ["C0", "C1"], ["C1"], ["C1", "C2"], ["C2"]])
+                     [["C0"], ["C0", "C1"], ["C1"], ["C1", "C2"], ["C2"]], motions=False)
     # the two arms close to each other at the hand-over, and the check saw it
     assert self_collision_pairs(result["postures"][3], "baxter")
     assert all("locked_joints" in p["result"]["entities"]["baxter"] for p in result["postures"])

@@ -282,6 +282,12 @@ def test_planner_requests_carry_the_scenario_s_task_settings():
     service = PlanningService([CONFIG], [SCENARIOS])
     problem = service.prepare(json.dumps({"scenario": "talos_box_handover"}))
     assert problem.keep_contacts == {"L", "R"} and problem.final_match == "exact"
+    # the scenario's motions: false (motions for a floating base are not found yet), unless the
+    # request asks for them
+    assert problem.motions is False
+    assert service.prepare(json.dumps({"scenario": "talos_box_handover",
+                                       "motions": True})).motions is True
+    assert service.prepare(json.dumps({"scenario": "seed_s1_one_platform"})).motions is True
     lean = service.prepare(json.dumps({"scenario": "talos_lean_and_reach"}))
     assert lean.solver_options["optimization_iterations"] == 300
     asked = service.prepare(json.dumps({"scenario": "talos_lean_and_reach", "keep_contacts": [],
