@@ -18,14 +18,15 @@ rather than a QP solver whose objective (e.g. least-squares forces) the question
 import numpy as np
 from scipy.optimize import linprog
 
-from ..core.constraints import contact_points
-from ..core.spatial import skew
+from ..core.curvature import cross
+from . import profile
 
 FACETS = 8
 MAX_MARGIN = 50.0       # N: beyond this the margin is reported as this
 MAX_FORCE = 1e5         # N per corner component: keeps the LP bounded
 COS_HALF_FACET = float(np.cos(np.pi / FACETS))
 _ANGLES = 2.0 * np.pi * np.arange(FACETS) / FACETS
+_CORNERS = np.arange(4)
 
 
 class StabilityCheck:
@@ -64,8 +65,7 @@ class StabilityCheck:
         else:
             f0 = np.zeros(nf)
         if len(u) and nf:
-            correction, *_ = np.linalg.lstsq(torque[u], -gravity[u] - torque[u] @ f0, rcond=None)
-            f = f0 + correction
+            f = f0 + _least_change(torque[u], -gravity[u] - torque[u] @ f0)
             balanced = np.max(np.abs(torque[u] @ f + gravity[u])) < 1e-6
         else:
             f, balanced = f0, not len(u)
@@ -80,26 +80,29 @@ class StabilityCheck:
         """Static torques tau = G + T f, and the cone facets (cone f + s <= bound)."""
         nv, nf = self.system.model.nv, 12 * len(contacts)
         lin, ang = frames.columns[:3].T, frames.columns[3:].T          # nv x 3
-        torque = np.zeros((nv, nf))
+        torque = np.empty((nv, nf))
         cone = np.zeros((FACETS * 4 * len(contacts), nf))
-        bound = np.zeros(len(cone))
+        bound = np.empty(len(cone))
         for k, contact in enumerate(contacts):
-            points = contact_points(frames, contact)
-            normal = frames.frame(contact.a.frame_id).rotation[:, 2]
-            t1 = np.cross(normal, [1.0, 0.0, 0.0])
-            if np.linalg.norm(t1) < 0.3:
-                t1 = np.cross(normal, [0.0, 1.0, 0.0])
-            t1 /= np.linalg.norm(t1)
-            t2 = np.cross(normal, t1)
+            placement = frames.frame(contact.a.frame_id)
+            rotation = placement.rotation
+            points = contact.a.corners @ rotation.T + placement.translation   # 4 x 3
+            normal = rotation[:, 2]
+            t1 = np.array([0.0, normal[2], -normal[1]])        # normal x (1, 0, 0)
+            if t1 @ t1 < 0.09:
+                t1 = np.array([-normal[2], 0.0, normal[0]])    # normal x (0, 1, 0)
+            t1 /= np.sqrt(t1 @ t1)
+            t2 = cross(normal, t1)
             facets = (np.cos(_ANGLES)[:, None] * t1 + np.sin(_ANGLES)[:, None] * t2
                       - contact.mu * COS_HALF_FACET * normal)                 # FACETS x 3
-            sign = self.signs[contact.id][:, None]
-            for corner, point in enumerate(points):
-                col = 12 * k + 3 * corner
-                torque[:, col:col + 3] = sign * (lin + ang @ skew(point))
-                rows = slice(FACETS * (4 * k + corner), FACETS * (4 * k + corner + 1))
-                cone[rows, col:col + 3] = facets
-                bound[rows] = contact.mu * COS_HALF_FACET * contact.adhesion / 4.0
+            # each corner's columns: the dof's twist moving the corner, (v + w x p) per dof
+            moved = lin[:, None, :] + cross(ang[:, None, :], points[None, :, :])   # nv x 4 x 3
+            torque[:, 12 * k:12 * k + 12] = self.signs[contact.id][:, None] * moved.reshape(nv, 12)
+            rows = slice(4 * FACETS * k, 4 * FACETS * (k + 1))
+            block = cone[rows, 12 * k:12 * k + 12].reshape(4, FACETS, 4, 3)
+            block[_CORNERS, :, _CORNERS, :] = facets          # the same facets at each corner
+            cone[rows, 12 * k:12 * k + 12] = block.reshape(4 * FACETS, 12)
+            bound[rows] = contact.mu * COS_HALF_FACET * contact.adhesion / 4.0
         return torque, cone, bound
 
     def _linear_program(self, contacts, gravity, torque, cone, cone_bound):
@@ -113,6 +116,7 @@ class StabilityCheck:
         cost[-1] = -1.0
         bounds = [(-MAX_FORCE, MAX_FORCE)] * nf + [(None, MAX_MARGIN)]
         a_eq = np.hstack([torque[u], np.zeros((len(u), 1))]) if len(u) else None
+        profile.count("force LPs")
         result = linprog(cost, A_ub=a_ub if len(a_ub) else None,
                          b_ub=b_ub if len(b_ub) else None, A_eq=a_eq,
                          b_eq=-gravity[u] if len(u) else None, bounds=bounds, method="highs")
@@ -125,3 +129,13 @@ class StabilityCheck:
     @staticmethod
     def _by_contact(contacts, f):
         return {c.id: f[12 * k:12 * k + 12].reshape(4, 3) for k, c in enumerate(contacts)}
+
+
+def _least_change(matrix, rhs) -> np.ndarray:
+    """The least-norm x with matrix x = rhs (normal equations of the few equilibrium rows;
+    least squares when they are dependent)."""
+    gram = matrix @ matrix.T
+    try:
+        return matrix.T @ np.linalg.solve(gram + 1e-12 * np.trace(gram) * np.eye(len(gram)), rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(matrix, rhs, rcond=None)[0]
