@@ -94,7 +94,7 @@ goal:
   position: [0.45, 0.9, 1.0]
   tolerance: 0.05
 weights: {object_distance: 30.0, torque: 1.0e-5}
-# Postures only unless a request asks for motions: with motions, the lift {C0,C1} -> {C1} found no
-# motion (OMPL rejected its start state), after about ten minutes (README, "Humanoids and
-# dual-arm robots").
+# Postures only unless a request asks for motions: with motions, the motions into the hand-over
+# {C1} -> {C1,C2} are refused (the box in one gripper is not statically stable a few percent of
+# the way from {C1}) and the plan ends no_plan (README, "Humanoids and dual-arm robots").
 motions: false
