@@ -13,10 +13,9 @@ import math
 import pytest
 import yaml
 
-from contact_planning_interfaces.srv import PlanContacts, SolvePosture
-from tests.support.ros_harness import (MODEL_DIRS, contact_planner_process,
-                                       posture_generator_process, qos, ros_client,  # noqa: F401
-                                       ros_log_dir, started)
+from contact_planning_interfaces.srv import PlanContacts
+from tests.support.ros_harness import (MODEL_DIRS, event_collector, generator_and_planner,  # noqa: F401
+                                       ros_client, ros_log_dir)
 from tests.support.ros_harness import REPO
 from tests.support.verify_posture import validate_json, verify_posture
 
@@ -27,30 +26,18 @@ SCENARIO_DATA = yaml.safe_load((REPO / "config" / "scenarios" / f"{SCENARIO}.yam
 GENERATOR = "posture_generator_byo"
 PLANNER = "contact_planner_byo"
 PLAN_SERVICE = f"/{PLANNER}/plan_contacts"
-EVENTS = f"/{PLANNER}/events"
 EXPECTED = [["C1"], ["C1", "C2"], ["C2"]]
 PLAN_TIMEOUT = 600.0  # a safety net only: the request's time budget is below it
 
 
 @pytest.fixture(scope="module")
 def nodes(ros_client, ros_log_dir):
-    generator = posture_generator_process(ros_log_dir, GENERATOR)
-    planner = contact_planner_process(
-        ros_log_dir, PLANNER, overrides={"posture_services": [f"/{GENERATOR}/solve_posture"]})
-    processes = [generator, planner]
-    started(processes, ros_client, [(SolvePosture, f"/{GENERATOR}/solve_posture"),
-                                    (PlanContacts, PLAN_SERVICE)])
-    yield {"generator": generator, "planner": planner}
-    for process in processes:
-        assert process.stop() == 0, process.describe()
+    yield from generator_and_planner(ros_client, ros_log_dir, GENERATOR, PLANNER)
 
 
 @pytest.fixture(scope="module")
 def events(ros_client, nodes):
-    collector = ros_client.subscribe(EVENTS, qos(depth=1000))
-    collector.wait_matched(1)
-    yield collector
-    ros_client.unsubscribe(collector)
+    yield from event_collector(ros_client, PLANNER)
 
 
 def plan(client, events, strategy):

@@ -12,16 +12,14 @@ import json
 import pytest
 import yaml
 
-from contact_planning_interfaces.srv import PlanContacts, SolvePosture
-from tests.support.ros_harness import (MODEL_DIRS, REPO, contact_planner_process,
-                                       posture_generator_process, qos, ros_client,  # noqa: F401
-                                       ros_log_dir, started)
+from contact_planning_interfaces.srv import PlanContacts
+from tests.support.ros_harness import (MODEL_DIRS, REPO, event_collector, generator_and_planner,  # noqa: F401
+                                       ros_client, ros_log_dir)
 from tests.support.verify_posture import validate_json, verify_posture
 
 GENERATOR = "posture_generator_verdicts"
 PLANNER = "contact_planner_verdicts"
 PLAN_SERVICE = f"/{PLANNER}/plan_contacts"
-EVENTS = f"/{PLANNER}/events"
 PLAN_TIMEOUT = 900.0   # a safety net only: every request has a time budget below it
 S2_PLAN = [["C1"], ["C1", "C2"], ["C2"], ["C2", "C3"], ["C3"], ["C3", "C4"], ["C4"]]
 SOLVER_INTERNALS = ("call-back", "callback", "intermediate_", "Ipopt", "premature")
@@ -29,23 +27,12 @@ SOLVER_INTERNALS = ("call-back", "callback", "intermediate_", "Ipopt", "prematur
 
 @pytest.fixture(scope="module")
 def nodes(ros_client, ros_log_dir):
-    generator = posture_generator_process(ros_log_dir, GENERATOR)
-    planner = contact_planner_process(
-        ros_log_dir, PLANNER, overrides={"posture_services": [f"/{GENERATOR}/solve_posture"]})
-    processes = [generator, planner]
-    started(processes, ros_client, [(SolvePosture, f"/{GENERATOR}/solve_posture"),
-                                    (PlanContacts, PLAN_SERVICE)])
-    yield processes
-    for process in processes:
-        assert process.stop() == 0, process.describe()
+    yield from generator_and_planner(ros_client, ros_log_dir, GENERATOR, PLANNER)
 
 
 @pytest.fixture(scope="module")
 def events(ros_client, nodes):
-    collector = ros_client.subscribe(EVENTS, qos(depth=2000))
-    collector.wait_matched(1)
-    yield collector
-    ros_client.unsubscribe(collector)
+    yield from event_collector(ros_client, PLANNER, depth=2000)
 
 
 def plan(client, events, request):

@@ -417,6 +417,30 @@ def ros_client():
     client.close()
 
 
+def generator_and_planner(client, log_dir, generator_name, planner_name):
+    """For a module fixture: one posture generator and a planner that calls it alone, started
+    and serving; yields {"generator", "planner"} and stops both, each required to exit cleanly."""
+    from contact_planning_interfaces.srv import PlanContacts, SolvePosture
+    service = f"/{generator_name}/solve_posture"
+    generator = posture_generator_process(log_dir, generator_name)
+    planner = contact_planner_process(log_dir, planner_name,
+                                      overrides={"posture_services": [service]})
+    processes = [generator, planner]
+    started(processes, client, [(SolvePosture, service),
+                                (PlanContacts, f"/{planner_name}/plan_contacts")])
+    yield {"generator": generator, "planner": planner}
+    for process in processes:
+        assert process.stop() == 0, process.describe()
+
+
+def event_collector(client, planner_name, depth=1000):
+    """For a module fixture: a subscription to the planner's events, matched before use."""
+    collector = client.subscribe(f"/{planner_name}/events", qos(depth=depth))
+    collector.wait_matched(1)
+    yield collector
+    client.unsubscribe(collector)
+
+
 def started(processes, client, services, timeout=60.0):
     """Start `processes` and wait for each of `services` [(srv_type, name)]; stops them all
     if one fails to come up."""
