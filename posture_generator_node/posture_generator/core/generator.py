@@ -17,7 +17,7 @@ from .strategy import MAX_COLLISION_ROUNDS, SolveStrategy, _Phase, _Problem
 from .system import FLOATING_KINDS, clip_to_limits, set_joints
 from . import verdict
 
-DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 300, "restarts": 6, "time_limit_s": 10.0, "tolerance": 1e-6,
+DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 300, "restarts": 8, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None, "hessian": None, "stall_iterations": 0,
                    "reach_check": True, "seed": 0}
 

@@ -8,7 +8,7 @@ PostureNLPs (nlp.py) until it has a verdict:
    Hessian a limited-memory SR1 update; Ipopt stops at the first iterate that satisfies every
    constraint (PostureNLP.stop_when_feasible), after max_iterations (150), or, if a request
    sets stall_iterations (off by default), when the constraint violation stalls. Starts: the
-   request's guess, then (restarts, 6) the scenario's initial guess and the request's guess
+   request's guess, then (restarts, 8) the scenario's initial guess and the request's guess
    perturbed (PERTURBATION, half the budget each, seeded by options.seed), until one reaches a
    valid point. The verdict comes from why each start ended (verdict.py): infeasible only when
    Ipopt reported local infeasibility from every start, not_found when limits ended them,
@@ -54,7 +54,11 @@ MAX_COLLISION_ROUNDS = 4
 # (options.seed) so that a request always gets the same answer. A perturbed start gets half the
 # iteration budget: in bench_verdicts the ones that succeeded where the guesses failed (sticks
 # near the arms' torque limits) found a valid point within 41 to 63 iterations, and more starts
-# found what more iterations did not.
+# found what more iterations did not. Eight (the scenario's guess and seven perturbed): with six,
+# S2's {C3} holding a 25 kg stick (warm-started from {C2,C3}) was refused, and its seventh
+# perturbed guess finds it in 21 iterations; bench_verdicts 321/321 verified with eight. Only a
+# refused solve pays for them (two more starts): plans of S1, S2, S3 and the table pick-up are
+# the same, their times 0.88 to 1.17x (noise; bench/results/restarts8_plan_*.json).
 PERTURBATION = 0.25
 PERTURBED_BUDGET = 0.5
 
