@@ -82,6 +82,8 @@ def scenario_figures(library, service, name, args, rng):
     system = System(library.load_scenario(name), library)
     build_s = time.perf_counter() - started
     generator = PostureGenerator(system)
+    # as a node that has served a few requests: its compiled model built (bench_posture's rule)
+    generator.compiled_model(wait=True)
     plans = {strategy: [] for strategy in STRATEGIES}
     for run in range(args.runs):
         for strategy in STRATEGIES:
@@ -105,6 +107,7 @@ def robustness(library, service, name, chaos):
         scenario = library.load_scenario(name)
         scenario["goal"]["position"] = [v + d for v, d in zip(scenario["goal"]["position"], offset)]
         generator = PostureGenerator(System(scenario, library))
+        generator.compiled_model(wait=True)
         run = plan_once(service, generator, name, "greedy", system=scenario)
         return run["status"] == "goal_reached"
 
