@@ -123,7 +123,7 @@ def model_size(system):
             "actuated_dofs": int(len(system.actuated_dofs)),
             "locked_joints": sum(len(e.locked_joints) for e in system.entities.values()),
             "collision_elements": len(system.geometries),
-            "collision_pairs": len(system._checked_pairs)}
+            "collision_pairs": len(system.collision_pairs([]))}
 
 
 def plan_once(service, generator, name, strategy, system=None):

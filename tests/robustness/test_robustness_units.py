@@ -33,7 +33,9 @@ def library():
                                   "biped_standing", "panda_ur5_box_handover"])
 def test_scan_matches_the_system(library, name):
     """Joints and collision pairs counted from the XML match what Pinocchio builds (pairs: an
-    upper bound, equal when the scenario excludes none)."""
+    upper bound of the pairs System keeps, equal to those it considers before its own reach
+    pruning when the scenario excludes none: these layouts keep no entity out of another's
+    reach)."""
     scenario = library.load_scenario(name)
     shape = scan_scenario(scenario, library, Limits())
     system = System(scenario, library)
@@ -43,7 +45,7 @@ def test_scan_matches_the_system(library, name):
     pairs = len(system.collision_pairs([]))
     assert shape.collision_pairs() >= pairs
     if not scenario.get("collision", {}).get("exclude"):
-        assert shape.collision_pairs() == pairs
+        assert shape.collision_pairs() == system.pairs_before_pruning
 
 
 BAD_URDF = [

@@ -47,7 +47,7 @@ def write(tmp_path, data, name="variant"):
 def pair_names(system):
     return {frozenset([(system.geometries[i].entity, system.geometries[i].link),
                        (system.geometries[k].entity, system.geometries[k].link)])
-            for (i, k), _ in system._checked_pairs}
+            for i, k in system.collision_pairs([])}
 
 
 def talos_pair(a, b):
@@ -159,12 +159,12 @@ def test_srdf_pairs_are_never_checked(library, name, entity, link_a, link_b):
     key = frozenset([(entity, link_a), (entity, link_b)])
     assert key not in pair_names(with_srdf) and key in pair_names(without)
     kin = Kinematics(without, without.q_default, 0.0 * without.q_default[:without.model.nv])
-    pairs = [p for p, bodies in without._checked_pairs
+    pairs = [p for p in without.collision_pairs([])
              if frozenset([(without.geometries[p[0]].entity, without.geometries[p[0]].link),
                            (without.geometries[p[1]].entity, without.geometries[p[1]].link)])
              == key]
     assert min(PairDistances(without).distances(kin, pairs)) < 0.0
-    assert len(with_srdf._checked_pairs) < len(without._checked_pairs)
+    assert len(with_srdf.collision_pairs([])) < len(without.collision_pairs([]))
 
 
 @pytest.mark.parametrize("srdf, code", [

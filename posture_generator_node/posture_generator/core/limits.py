@@ -51,6 +51,13 @@ CONTRADICTORY_POSTURE = "CONTRADICTORY_POSTURE"
 # request is anywhere near this; far larger values only overflow the solver's arithmetic.
 MAX_MAGNITUDE = 1.0e6
 
+# m: pairs of collision elements that the link lengths keep farther apart than this in every
+# configuration are not checked (System drops them when it loads the scenario, and the
+# collision-pair count below leaves out those it can tell from the URDFs alone): the largest
+# collision margin a request may set (the schemas' maximum of options.collision_margin and
+# motion_options.collision_margin).
+PRUNE_DISTANCE = 1.0
+
 MOVABLE_JOINT_TYPES = {"revolute": 1, "continuous": 1, "prismatic": 1, "floating": 6,
                        "planar": 3}
 JOINT_TYPES = set(MOVABLE_JOINT_TYPES) | {"fixed"}
@@ -98,6 +105,9 @@ class ModelShape:
     collisions: dict                # body -> number of <collision> elements
     movable_joints: int
     dofs: int
+    # a bound of the distance from the root link's origin to any point of any collision
+    # element, whatever the joints do (inf: a mesh, or a geometry this reading does not size)
+    reach: float = float("inf")
 
     @property
     def root_body(self) -> str:
@@ -205,7 +215,54 @@ def parse_urdf(xml: str, field_name: str, locked=frozenset()) -> ModelShape:
         collisions[body_of[link]] += count
     return ModelShape(name=root.get("name") or "", links=len(links), root=roots[0],
                       body_of=body_of, parent_body=parent_body, collisions=dict(collisions),
-                      movable_joints=movable, dofs=dofs)
+                      movable_joints=movable, dofs=dofs, reach=_reach(root, roots[0]))
+
+
+def _reach(root, root_link) -> float:
+    """ModelShape.reach: along each chain from the root, the joint offsets (and prismatic
+    travel) add up (triangle inequality), then each collision element's offset and radius."""
+    try:
+        joints = {}
+        for joint in root.findall("joint"):
+            length = _norm(_xyz(joint.find("origin")))
+            if joint.get("type") == "prismatic":
+                limit = joint.find("limit")
+                length += max(abs(float(limit.get(k, "inf"))) for k in ("lower", "upper")) \
+                    if limit is not None else float("inf")
+            joints[joint.find("child").get("link")] = (joint.find("parent").get("link"), length)
+        reach = 0.0
+        for link in root.findall("link"):
+            name, distance = link.get("name"), 0.0
+            while name != root_link:
+                name, length = joints[name]
+                distance += length
+            for collision in link.findall("collision"):
+                reach = max(reach, distance + _norm(_xyz(collision.find("origin")))
+                            + _radius(collision.find("geometry")))
+        return reach
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return float("inf")   # not read here: no claim
+
+
+def _xyz(origin):
+    return [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None
+                               else "0 0 0").split()]
+
+
+def _norm(values) -> float:
+    return sum(v * v for v in values) ** 0.5
+
+
+def _radius(geometry) -> float:
+    """Bounding-sphere radius of a URDF <geometry> about its origin (inf for a mesh)."""
+    box, cylinder, sphere = (geometry.find(k) for k in ("box", "cylinder", "sphere"))
+    if box is not None:
+        return _norm([float(v) for v in box.get("size").split()]) / 2
+    if cylinder is not None:
+        return _norm([float(cylinder.get("radius")), float(cylinder.get("length")) / 2])
+    if sphere is not None:
+        return float(sphere.get("radius"))
+    return float("inf")
 
 
 class _ShapeCache:
@@ -244,6 +301,7 @@ class ScenarioShape:
 
     kinds: dict = field(default_factory=dict)       # entity -> kind
     models: dict = field(default_factory=dict)      # entity -> ModelShape
+    bases: dict = field(default_factory=dict)       # world-fixed entity -> its base position
     prefix: str = ""                                # "system/" for an inline scenario
 
     # --- sizes ---------------------------------------------------------------------------------
@@ -258,7 +316,8 @@ class ScenarioShape:
     def collision_pairs(self) -> int:
         """Pairs of collision elements the posture solver checks, before contact exclusions:
         not on one rigid body, not both world-fixed, not on two bodies of one entity joined by
-        a single joint (the generator's rules in System.collision_pairs)."""
+        a single joint, not on two world-fixed entities out of each other's reach (the
+        generator's rules in System.collision_pairs; an upper bound of its count)."""
         groups = []          # collision elements per group of mutually unchecked bodies
         world_fixed = 0
         adjacent = 0
@@ -274,7 +333,23 @@ class ScenarioShape:
                     adjacent += count * model.collisions.get(parent, 0)
         groups.append(world_fixed)
         total = sum(groups)
-        return (total * total - sum(n * n for n in groups)) // 2 - adjacent
+        return (total * total - sum(n * n for n in groups)) // 2 - adjacent - self._apart()
+
+    def _apart(self) -> int:
+        """Pairs between two world-fixed entities whose reaches keep them PRUNE_DISTANCE apart
+        (their root bodies' pairs with each other are not counted in the first place)."""
+        fixed = [e for e in self.bases if self.kinds[e] in WORLD_FIXED_KINDS]
+        apart = 0
+        for index, a in enumerate(fixed):
+            for b in fixed[index + 1:]:
+                ma, mb = self.models[a], self.models[b]
+                gap = _norm([x - y for x, y in zip(self.bases[a], self.bases[b])]) \
+                    - ma.reach - mb.reach
+                if gap >= PRUNE_DISTANCE:
+                    na, nb = sum(ma.collisions.values()), sum(mb.collisions.values())
+                    apart += na * nb - ma.collisions.get(ma.root_body, 0) * \
+                        mb.collisions.get(mb.root_body, 0)
+        return apart
 
     # --- bodies --------------------------------------------------------------------------------
     def body(self, surface: dict):
@@ -423,6 +498,9 @@ def scan_scenario(scenario: dict, library, limits: Limits, prefix: str = "") -> 
             robot_xml(library.read_model_file(entity["srdf"], where), where, "SRDF")
         shape.kinds[name] = entity["kind"]
         shape.models[name] = model
+        if entity["kind"] in WORLD_FIXED_KINDS:
+            shape.bases[name] = [float(v) for v in
+                                 (entity.get("base") or {}).get("position", [0.0, 0.0, 0.0])]
     shape.check_size(limits)
     shape.check_surfaces(scenario)
     return shape

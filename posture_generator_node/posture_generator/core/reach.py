@@ -126,32 +126,62 @@ class ReachBounds:
         model = self.system.model
         frame = model.frames[surface.frame_id]
         spread = float(np.hypot(*surface.half_extents))   # from the centre to any point of it
-        joint = surface.joint_id
-        if joint == 0:   # fixed in the world: the surface's centre itself
+        if surface.joint_id == 0:   # fixed in the world: the surface's centre itself
             centre = frame.placement.translation.copy()
             return {}, (("surface", surface.name), f"surface {surface.name}", centre, spread)
         length = float(np.linalg.norm(frame.placement.translation)) + spread
-        chain = {}
-        while True:
-            chain[joint] = length
-            kind = model.joints[joint].shortname()
-            if kind == "JointModelFreeFlyer":
-                return chain, None
-            if not (_is_revolute(kind) or _is_prismatic(kind)):
-                return chain, None   # a joint this bound does not know: no anchor, no claim
-            # o_joint = o_parent + R_parent (offset + travel along the axis)
-            travel = 0.0
-            if _is_prismatic(kind):
-                idx = model.joints[joint].idx_q
-                travel = float(max(abs(model.lowerPositionLimit[idx]),
-                                   abs(model.upperPositionLimit[idx])))
-            parent = model.parents[joint]
-            if parent == 0:   # the first joint of a mounted robot: its placement is fixed
-                point = model.jointPlacements[joint].translation.copy()
-                return chain, (("joint", joint), f"joint {model.names[joint]}", point,
-                               length + travel)
-            length += float(np.linalg.norm(model.jointPlacements[joint].translation)) + travel
-            joint = parent
+        chain, anchor = walk_to_anchor(model, surface.joint_id, length)
+        if anchor is None:
+            return chain, None
+        joint, point, total = anchor
+        return chain, (("joint", joint), f"joint {model.names[joint]}", point, total)
+
+
+def walk_to_anchor(model, joint, length):
+    """Bounds of the distance from points fixed on the body of `joint` (at most `length` from
+    its origin) to the origin of each joint above it: ({joint id: bound}, anchor), the anchor
+    (first joint of a robot mounted in the world, its fixed world origin, the bound to it) or
+    None when the chain hangs from a free flyer or a joint kind this bound does not know."""
+    chain = {}
+    while True:
+        chain[joint] = length
+        kind = model.joints[joint].shortname()
+        if kind == "JointModelFreeFlyer":
+            return chain, None
+        if not (_is_revolute(kind) or _is_prismatic(kind)):
+            return chain, None   # a joint this bound does not know: no anchor, no claim
+        # o_joint = o_parent + R_parent (offset + travel along the axis)
+        travel = 0.0
+        if _is_prismatic(kind):
+            idx = model.joints[joint].idx_q
+            travel = float(max(abs(model.lowerPositionLimit[idx]),
+                               abs(model.upperPositionLimit[idx])))
+        parent = model.parents[joint]
+        if parent == 0:   # the first joint of a mounted robot: its placement is fixed
+            return chain, (joint, model.jointPlacements[joint].translation.copy(), length + travel)
+        length += float(np.linalg.norm(model.jointPlacements[joint].translation)) + travel
+        joint = parent
+
+
+def item_spheres(system):
+    """Per collision item (System.geometries order): a fixed world point and a bound of the
+    distance from it to any point of the item, whatever the configuration: for an item fixed
+    in the world its bounding sphere, for one on a mounted robot its robot's first joint and the
+    links' length; (nan point, inf) for an item on a free body (an object, a floating robot).
+    Two items whose points are farther apart than the two bounds can never come closer than
+    that gap: System drops such pairs when the scenario is loaded."""
+    model = system.model
+    points = np.full((len(system.geometries), 3), np.nan)
+    bounds = np.full(len(system.geometries), np.inf)
+    for index, item in enumerate(system.geometries):
+        offset = float(np.linalg.norm(item.placement.translation)) + item.radius
+        if item.joint_id == 0:
+            points[index], bounds[index] = item.placement.translation, item.radius
+            continue
+        _, anchor = walk_to_anchor(model, item.joint_id, offset)
+        if anchor is not None:
+            points[index], bounds[index] = anchor[1], anchor[2]
+    return points, bounds
 
 
 REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}

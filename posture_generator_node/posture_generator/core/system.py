@@ -23,6 +23,8 @@ import pinocchio as pin
 
 from . import errors
 from .errors import RequestError
+from .limits import PRUNE_DISTANCE   # pairs kept farther apart than this are not stored
+from .reach import item_spheres
 from .robot_model import lock_joints, srdf_disabled_pairs
 from .spatial import pose_to_se3
 
@@ -96,6 +98,7 @@ class System:
 
     def __init__(self, scenario: dict, library):
         self.scenario = scenario
+        self.library = library   # where the models came from (sub-systems are built from it)
         self.name = scenario.get("name", "inline")
         self.entities: dict[str, Entity] = {}
         self.model = pin.Model()
@@ -110,6 +113,9 @@ class System:
                                  if f.name.split("/", 1)[0] in self.entities}
         self.model.gravity = pin.Motion(np.concatenate(
             [np.asarray(scenario.get("gravity", [0.0, 0.0, -9.81]), float), np.zeros(3)]))
+        # appendModel pairs every item with every other: unused (the pairs to check are ours,
+        # below), and quadratic in the scene's size
+        geometry.removeAllCollisionPairs()
         self.geometries = self._collision_items(geometry)
         # Pinocchio places all collision items at once (Kinematics), in self.geometries' order.
         self.geometry_model, self.geometry_data = geometry, pin.GeometryData(geometry)
@@ -118,7 +124,9 @@ class System:
         self._check_postures()
         self.collision = scenario.get("collision", {})
         self.margin = float(self.collision.get("margin", 0.01))
-        self._exclusions = self._parse_exclusions(self.collision.get("exclude", []))
+        # pairs never checked, as frozensets of two (entity, link)
+        self.exclusions = self._parse_exclusions(self.collision.get("exclude", []))
+        self.obstacles: list[int] = []   # items of other entities, fixed (add_obstacles)
         self._checked_pairs = self._pairs_to_check()
         # (i, k) -> coal.ComputeDistance, filled by PairDistances and shared by all of them (each
         # NLP, each result): a functor resolves the two shapes' types once instead of at every
@@ -128,7 +136,7 @@ class System:
         self.q_default = self._default_configuration()
         self.unactuated_dofs, self.actuated_dofs = self._dof_partition()
         self.effort = np.asarray(self.model.effortLimit, float)
-        self.data = self.model.createData()
+        self._data = None
         self.support_mask = self._support_masks()
         self.dof_moves = self.support_mask[self._joint_of_dof()]
         self.deeper_dof = self._deeper_dofs()
@@ -194,8 +202,10 @@ class System:
             per_link[frame.name] += 1
             shape = _as_collision_shape(geom.geometry, f"entities/{entity}/model",
                                         geom.meshPath, geom.meshScale)
-            items.append(GeometryItem(entity, link, index, geom.parentJoint, geom.placement,
-                                      shape, _bounding_radius(shape)))
+            # a copy: geom.placement refers into the GeometryModel's storage, which
+            # add_obstacles reallocates
+            items.append(GeometryItem(entity, link, index, geom.parentJoint,
+                                      pin.SE3(geom.placement), shape, _bounding_radius(shape)))
         return items
 
     def _surface(self, name, spec) -> Surface:
@@ -365,21 +375,64 @@ class System:
         rows, cols = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
         return np.where(moves[cols, rows], cols, np.where(moves[rows, cols], rows, -1))
 
+    @property
+    def data(self):
+        """The model's Pinocchio Data, made on first use: it holds tensors of nv^3 numbers
+        (55 MB for a row of 8 platforms), which a posture solved in a sub-system never needs of
+        the whole System (core/active.py)."""
+        if self._data is None:
+            self._data = self.model.createData()
+        return self._data
+
     # --- queries -------------------------------------------------------------------------------
     def entity_of_frame(self, frame_id: int) -> str:
         return self._entity_of_frame.get(frame_id, "")
 
-    def collision_pairs(self, contacts: list[Contact]) -> list[tuple[int, int]]:
+    def collision_pairs(self, contacts: list[Contact], margin: float | None = None) -> list:
         """Pairs of geometry items that must keep the margin in a posture with these contacts:
-        the scenario's checked pairs but those between two bodies in contact."""
+        the scenario's checked pairs but those between two bodies in contact and, given a
+        margin, those that the link lengths keep at least that far apart."""
         touching = {frozenset([_body_key(c.a), _body_key(c.b)]) for c in contacts}
-        return [pair for pair, bodies in self._checked_pairs if bodies not in touching]
+        limit = np.inf if margin is None else margin
+        return [pair for pair, bodies, gap in self._checked_pairs
+                if bodies not in touching and gap < limit]
+
+    def add_obstacles(self, items: list[GeometryItem], points, bounds, exclusions=()):
+        """Collision items fixed in the world (other entities' bodies at a given configuration,
+        placed in the world frame), checked against this System's own items from now on.
+        points, bounds: per item a world point and a bound of the distance from it to any
+        point of the item whatever its placement (its entity's reach.item_spheres), since the
+        placements change with place_obstacles. exclusions: more pairs never checked, as
+        `exclusions` holds them (the whole scenario's, naming the obstacles' entities)."""
+        first = len(self.geometries)
+        self.exclusions = self.exclusions | set(exclusions)
+        for item in items:
+            obstacle = pin.GeometryObject(f"{item.entity}/{item.link}/obstacle{item.index}", 0, 0,
+                                          pin.SE3(item.placement), item.shape)
+            self.geometry_model.addGeometryObject(obstacle)
+            self.geometries.append(GeometryItem(item.entity, item.link, item.index, 0,
+                                                pin.SE3(item.placement), item.shape, item.radius))
+        self.geometry_data = pin.GeometryData(self.geometry_model)
+        self.obstacles = list(range(first, len(self.geometries)))
+        self._obstacle_spheres = (np.asarray(points, float).reshape(-1, 3),
+                                  np.asarray(bounds, float))
+        self._checked_pairs = self._pairs_to_check()
+
+    def place_obstacles(self, placements):
+        """New world placements of the obstacles (add_obstacles' order)."""
+        for index, placement in zip(self.obstacles, placements):
+            self.geometry_model.geometryObjects[index].placement = placement
+            self.geometries[index].placement = placement
 
     def _pairs_to_check(self) -> list:
-        """(pair, its two bodies) for every pair of items the scenario's rules leave to check,
-        whatever the contacts: not on one body, not both fixed to the world, not on two bodies
-        of one entity joined by a single joint, not excluded by the scenario."""
-        pairs = []
+        """(pair, its two bodies, a lower bound of their distance) for every pair of items the
+        scenario's rules leave to check, whatever the contacts: not on one body, not both fixed
+        to the world, not on two bodies of one entity joined by a single joint, not excluded by
+        the scenario, and not kept PRUNE_DISTANCE apart by the link lengths (reach.py)."""
+        points, bounds = item_spheres(self)
+        if self.obstacles:
+            points[self.obstacles], bounds[self.obstacles] = self._obstacle_spheres
+        pairs, self.pairs_before_pruning = [], 0
         for i, gi in enumerate(self.geometries):
             for k in range(i + 1, len(self.geometries)):
                 gk = self.geometries[k]
@@ -387,9 +440,15 @@ class System:
                     continue
                 if gi.entity == gk.entity and self._joint_distance(gi.joint_id, gk.joint_id) <= 1:
                     continue
-                if frozenset([(gi.entity, gi.link), (gk.entity, gk.link)]) in self._exclusions:
+                if frozenset([(gi.entity, gi.link), (gk.entity, gk.link)]) in self.exclusions:
                     continue
-                pairs.append(((i, k), frozenset([_item_key(gi), _item_key(gk)])))
+                self.pairs_before_pruning += 1
+                gap = -np.inf
+                if np.isfinite(bounds[i]) and np.isfinite(bounds[k]):
+                    gap = float(np.linalg.norm(points[i] - points[k]) - bounds[i] - bounds[k])
+                if gap >= PRUNE_DISTANCE:
+                    continue
+                pairs.append(((i, k), frozenset([_item_key(gi), _item_key(gk)]), gap))
         return pairs
 
     def _joint_distance(self, j1: int, j2: int) -> int:
