@@ -39,7 +39,7 @@ from .constraints import CONE_SMOOTHING   # in the spec: the generated cone rows
 _log = logging.getLogger(__name__)
 
 # Bump when the generated functions change meaning (the key also hashes symbolic.py and this file).
-FORMAT = 1
+FORMAT = 2
 CACHE_ENV = "CONTACT_PLANNING_COMPILED_CACHE"
 COMPILER_ENV = "CC"
 # -O0: the compiler takes 3 s for the seed scenario s1's model instead of 15 s (-O1) or 33 s
@@ -68,14 +68,32 @@ def compiler() -> str | None:
 
 # --- what a model's library is built from ------------------------------------------------------
 def model_spec(system) -> dict:
-    """Everything the generated functions depend on, as JSON-able data plus the model's text."""
+    """Everything the generated functions depend on, as JSON-able data plus the model's text.
+
+    Names do not enter the generated code: joints, frames and contacts are renamed by their
+    index (`contact_names`), so two Systems that differ only in their names share one library,
+    e.g. the sub-systems of two platforms of a row, each translated to its own base
+    (core/active.py)."""
+    model = pin.Model(system.model)
+    model.name = ""
+    for joint_id in range(model.njoints):
+        model.names[joint_id] = f"joint{joint_id}"
+    for frame_id, frame in enumerate(model.frames):
+        frame.name = f"frame{frame_id}"
+        model.frames[frame_id] = frame
+    names = contact_names(system)
     contacts = []
     for contact in system.contacts.values():
-        contacts.append({"id": contact.id, "mu": contact.mu, "adhesion": contact.adhesion,
+        contacts.append({"id": names[contact.id], "mu": contact.mu, "adhesion": contact.adhesion,
                          "a": _surface_spec(contact.a), "b": _surface_spec(contact.b)})
-    return {"format": FORMAT, "model": system.model.saveToString(),
+    return {"format": FORMAT, "model": model.saveToString(),
             "free_joints": [e.root_joint_id for e in system.entities.values() if e.root_joint_id],
             "contacts": contacts, "cone_smoothing": CONE_SMOOTHING}
+
+
+def contact_names(system) -> dict:
+    """{contact id: its name in the compiled model}: c0, c1, ... in the System's order."""
+    return {contact_id: f"c{index}" for index, contact_id in enumerate(system.contacts)}
 
 
 def _surface_spec(surface):

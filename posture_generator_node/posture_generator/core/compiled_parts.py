@@ -9,6 +9,8 @@ NLP is, so an evaluation is a few ctypes calls and one np.bincount per matrix.
 """
 import numpy as np
 
+from .compiled import contact_names
+
 CONTACT_ROWS = 18   # pose 6, inside 8, cones 4
 
 
@@ -23,8 +25,9 @@ class CompiledParts:
         self.base_hessian = compiled.functions["base_hess"]
         self.bodies = compiled.functions["bodies_hess"]
         self.q_ref = q_ref
-        self.evals = [compiled.contact(c.id, "eval") for c in contacts]
-        self.hessians = [compiled.contact(c.id, "hess") for c in contacts]
+        names = contact_names(system)
+        self.evals = [compiled.contact(names[c.id], "eval") for c in contacts]
+        self.hessians = [compiled.contact(names[c.id], "hess") for c in contacts]
         self.z_slices = [slice(layout.offsets[c.id], layout.offsets[c.id] + 15) for c in contacts]
         # the goal term: w_object |p - target|^2 for the goal's free joint, zero for the others
         free = compiled.listing["base"]["free_joints"]
