@@ -6,6 +6,7 @@ import pinocchio as pin
 
 from . import compiled as compiled_models
 from . import errors
+from .active import FIXED, IDLE_MODES, VARIABLES, ActiveEntities, IdleEntities, SubSystems, compose
 from .constraints import Layout, PairDistances
 from .errors import RequestError
 from .kinematics import Kinematics
@@ -19,7 +20,7 @@ from . import verdict
 
 DEFAULT_OPTIONS = {"max_iterations": 150, "optimization_iterations": 300, "restarts": 6, "time_limit_s": 10.0, "tolerance": 1e-6,
                    "collision_margin": None, "hessian": None, "stall_iterations": 0,
-                   "reach_check": True, "seed": 0}
+                   "reach_check": True, "seed": 0, "idle_entities": FIXED}
 
 
 class PostureGenerator:
@@ -37,12 +38,22 @@ class PostureGenerator:
         self._solves = 0
         self._spec = self._key = None
         self._compiled = None
+        # set by compiled_model(wait=True): the sub-systems' solves then wait for theirs too
+        self.wait_for_compiled = False
         self._strategy = SolveStrategy(system, self._pair_distances, self._nlp,
                                        self._starting_point)
+        # postures are solved in sub-systems of the entities they move (core/active.py), each
+        # with a PostureGenerator of its own (its compiled model, its strategy)
+        self._idle = IdleEntities(system)
+        self._active = ActiveEntities(system, self._reach, self._idle)
+        self._subsystems = SubSystems(system, lambda sub: PostureGenerator(
+            sub, compiled=self._models, compile_after=self._compile_after))
 
     def compiled_model(self, wait: bool = False):
         """The System's compiled model (None while it is being built, or without a compiler:
-        the Python callbacks serve meanwhile). wait: block until the build has finished."""
+        the Python callbacks serve meanwhile). wait: block until the build has finished, and
+        from now on until those of the sub-systems postures are solved in have (core/active.py)."""
+        self.wait_for_compiled = self.wait_for_compiled or wait
         if self._compiled is None and self._models.status == "ready":
             if self._spec is None:
                 self._spec = compiled_models.model_spec(self.system)
@@ -71,6 +82,9 @@ class PostureGenerator:
         # the scenario's solver_options (a humanoid's larger budget) under the request's own
         options = {**DEFAULT_OPTIONS, **system.scenario.get("solver_options", {}),
                    **request.get("options", {})}
+        if options["idle_entities"] not in IDLE_MODES:
+            raise RequestError(errors.SCHEMA_VIOLATION, "options/idle_entities",
+                               f"must be one of {', '.join(IDLE_MODES)}")
         margin = options["collision_margin"]
         margin = system.margin if margin is None else float(margin)
         fixed = self._fixed_locations(request.get("fixed_locations", {}), contact_ids)
@@ -79,34 +93,91 @@ class PostureGenerator:
         weights = {**system.scenario.get("weights", {}), **request.get("weights", {})}
 
         started = time.perf_counter()
-        self._solves += 1
-        if self._solves >= self._compile_after:
-            self.compiled_model()
         # The time limit counts this thread's CPU time: a loaded or paused machine slows a solve
         # down but does not change its verdict.
         deadline = time.thread_time() + float(options["time_limit_s"])
-        candidates = system.collision_pairs(contacts)
-        problem = _Problem(contacts, fixed, goal, candidates, margin, options, deadline)
+        problem = _Problem(contacts, fixed, goal, [], margin, options, deadline)
         unreachable = self._reach.unreachable(contacts) if options["reach_check"] else None
         if unreachable:
-            final = self._unreachable(problem, q_ref, weights)
+            problem.candidates = system.collision_pairs(contacts, margin)
+            final, sub = self._unreachable(problem, q_ref, weights), None
         else:
-            final = self._strategy.solve(problem, q_ref, weights)
-        solver = {"iterations": int(final.iterations), "time_s": time.perf_counter() - started,
-                  "max_constraint_violation": final.violation,
-                  "ipopt_status": int(final.info["status"]),
-                  "ipopt_message": _text(final.info["status_msg"]),
-                  "optimal": bool(final.status == "solved" and final.converged),
-                  "collision_pairs_checked": len(candidates),
-                  "collision_pairs_constrained": len(final.active),
-                  "derivatives": self.derivatives(),
-                  "attempts": [a.as_dict() for a in final.attempts]}
+            final, sub = self._solve_in_place(problem, q_ref, weights, request)
+        solver = self._solver_report(final, sub, started)
         if unreachable:
             solver["unreachable"] = unreachable
-        result = build_result(system, request, final.nlp, final.x, final.status, solver, goal, margin)
+        if sub is None:
+            result = build_result(system, request, final.nlp, final.x, final.status, solver,
+                                  goal, margin)
+        else:
+            result = compose(build_result(sub.system, request, final.nlp, final.x, final.status,
+                                          solver, final.nlp.goal, margin),
+                             system, sub, self._idle, q_ref, goal)
         result["message"] = self._message(final, options, unreachable)
         result["solver"]["time_s"] = time.perf_counter() - started   # the whole call, result included
         return result
+
+    def _solve_in_place(self, problem, q_ref, weights, request):
+        """(outcome, SubSystem or None): the posture solved in the sub-system of the entities it
+        moves, or in this System when they are all of its movable ones (the same NLP, without
+        a second compiled model) or when options.idle_entities asks for every entity."""
+        if problem.options["idle_entities"] == VARIABLES:
+            return self.solve_problem(problem, q_ref, weights), None
+        active, placements = self._active.of(problem.contacts, q_ref, problem.margin,
+                                             self._leaving(request))
+        if active.issuperset(self._active.movable):
+            return self.solve_problem(problem, q_ref, weights), None
+        sub, solver = self._subsystems.get(active)
+        sub.place_obstacles(placements)
+        solver.wait_for_compiled = self.wait_for_compiled
+        return solver.solve_problem(self._inner(problem, sub), sub.to_sub(q_ref), weights), sub
+
+    def _solver_report(self, final, sub, started) -> dict:
+        """The result's `solver` part (time_s is replaced once the result is built)."""
+        entities = self.system.entities
+        return {"iterations": int(final.iterations), "time_s": time.perf_counter() - started,
+                "max_constraint_violation": final.violation,
+                "ipopt_status": int(final.info["status"]),
+                "ipopt_message": _text(final.info["status_msg"]),
+                "optimal": bool(final.status == "solved" and final.converged),
+                "collision_pairs_checked": len(final.candidates),
+                "collision_pairs_constrained": len(final.active),
+                "derivatives": final.solved_by.derivatives(),
+                "variables": [n for n in (sub.entities if sub else entities)
+                              if entities[n].kind != "environment"],
+                "nlp_variables": int(final.nlp.n), "nlp_constraints": int(len(final.nlp.cl)),
+                "attempts": [a.as_dict() for a in final.attempts]}
+
+    def solve_problem(self, problem, q_ref, weights):
+        """The strategy on a problem of this System (its candidate pairs filled in here);
+        the outcome records them as `candidates` and this generator as `solved_by`."""
+        self._solves += 1
+        if self._solves >= self._compile_after:
+            self.compiled_model(wait=self.wait_for_compiled)
+        problem.candidates = self.system.collision_pairs(problem.contacts, problem.margin)
+        final = self._strategy.solve(problem, q_ref, weights)
+        final.candidates, final.solved_by = problem.candidates, self
+        return final
+
+    def _inner(self, problem, sub):
+        """The problem in a sub-system's terms (its contacts; the goal, if its object is one
+        of the sub-system's, translated)."""
+        goal = problem.goal
+        if goal is not None:
+            name = next(n for n, e in self.system.entities.items() if e.root_joint_id == goal[0])
+            goal = ((sub.system.entities[name].root_joint_id, goal[1] - sub.offset)
+                    if name in sub.entities else None)
+        return _Problem([sub.system.contacts[c.id] for c in problem.contacts], problem.fixed,
+                        goal, [], problem.margin, problem.options, problem.deadline)
+
+    def _leaving(self, request) -> set:
+        """Entities the contacts of the motion's start posture touch (a robot that breaks a
+        contact moves away from it)."""
+        start = ((request.get("motion") or {}).get("from") or {}).get("contacts") or []
+        contacts = self.system.contacts
+        ids = [c.get("id") for c in start if isinstance(c, dict)]
+        return {s.entity for cid in ids if cid in contacts
+                for s in (contacts[cid].a, contacts[cid].b)}
 
     @staticmethod
     def _message(final, options, unreachable):
@@ -125,6 +196,7 @@ class PostureGenerator:
         outcome.x, outcome.active, outcome.status = x, active, verdict.UNREACHABLE
         outcome.info = {"status": -199, "status_msg": b"not run: the contacts are out of reach"}
         outcome.violation = outcome.nlp.max_violation(x)
+        outcome.candidates, outcome.solved_by = problem.candidates, self
         return outcome
 
     def _starting_point(self, q, problem):
