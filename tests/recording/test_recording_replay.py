@@ -2,8 +2,11 @@
 
 A publisher process publishes a planning run as the node does (five topics, their QoS) and
 records it; a subscriber process receives it live (raw CDR). The bag must hold exactly what the
-subscriber received (topics, types, bytes, order); then `replay` publishes the bag and a new
-subscriber must receive the same again. Every process runs in this test's own DDS domain,
+subscriber received (topics, types, messages, order); then `replay` publishes the bag and a new
+subscriber must receive the same again. Messages are compared deserialised: the CDR bytes of two
+serialisations of one message may differ in their alignment padding, which Fast DDS's serializer
+does not always zero (a fresh-clone run received 'orl' of 'world' in a MarkerArray's padding,
+where the bag's own serialisation had zeros). Every process runs in this test's own DDS domain,
 discovery on localhost only.
 """
 import json
@@ -16,7 +19,10 @@ from pathlib import Path
 
 import pytest
 
+from rclpy.serialization import deserialize_message
+
 from contact_planner.recording import iter_messages, topics
+from contact_planner.replay import message_class
 from tests.support.ros_harness import private_domain_id
 
 HERE = Path(__file__).resolve().parent
@@ -118,12 +124,18 @@ def live_run(tmp_path_factory, ros_env):
 
 
 def _as_tuples(messages):
-    return [(m["topic"], m["type"], m["data"]) for m in messages]
+    """(topic, type, message) per received message (the subscriber's hex CDR), deserialised."""
+    return [(m["topic"], m["type"], _deserialised(m["type"], bytes.fromhex(m["data"])))
+            for m in messages]
+
+
+def _deserialised(type_name, data: bytes):
+    return deserialize_message(data, message_class(type_name))
 
 
 def test_bag_holds_what_the_subscriber_received_live(live_run):
     bag, live = live_run
-    recorded = [(m.topic, m.type, m.data.hex()) for m in iter_messages(bag)]
+    recorded = [(m.topic, m.type, _deserialised(m.type, m.data)) for m in iter_messages(bag)]
     assert recorded == _as_tuples(live)
 
 
