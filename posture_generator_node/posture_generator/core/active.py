@@ -300,9 +300,6 @@ class SubSystems:
         self._items.move_to_end(entities)
         return item
 
-    def solvers(self):
-        return [solver for _, solver in self._items.values()]
-
 
 def compose(result: dict, whole, sub: SubSystem, idle: IdleEntities, q_whole, goal) -> dict:
     """The whole System's result from the sub-system's: positions translated back, every entity
