@@ -147,7 +147,8 @@ class PlanningService:
                                    "only objects and floating robots move")
             problem["goal"] = goal
         weights = {**(scenario.get("weights") or {}), **(request.get("weights") or {})}
-        problem["weights"] = {k: weights[k] for k in ("object_distance", "torque") if k in weights}
+        problem["weights"] = {k: weights[k] for k in ("object_distance", "torque", "contact_change")
+                              if k in weights}
         problem["budgets"], notes = self._budgets(request.get("budgets") or {})
         problem["options"], more = self._solver_options(
             {**(scenario.get("solver_options") or {}), **(request.get("solver_options") or {})})
@@ -165,7 +166,7 @@ class PlanningService:
             if key in scenario:
                 problem[key] = scenario[key]
         for key in ("strategy", "n_min", "final_match", "keep_contacts", "motions",
-                    "motion_options"):
+                    "motion_options", "place_final_contacts"):
             if key in request:
                 problem[key] = request[key]
         problem["request_id"] = request.get("request_id") or uuid.uuid4().hex[:12]

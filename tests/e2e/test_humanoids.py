@@ -44,11 +44,11 @@ def events(ros_client, nodes):
     yield from event_collector(ros_client, PLANNER)
 
 
-def plan(client, events, request, rid):
+def plan(client, events, request, rid, service=PLAN_SERVICE):
     msg = PlanContacts.Request()
     msg.request_json = json.dumps({**request, "request_id": rid,
                                    "budgets": {"time_limit_s": 300.0}})
-    response = client.call(PlanContacts, PLAN_SERVICE, msg, timeout=PLAN_TIMEOUT)
+    response = client.call(PlanContacts, service, msg, timeout=PLAN_TIMEOUT)
     assert response.success, f"{response.error_code}: {response.message}"
     received = events.wait_for(lambda ms: any(m.get("request_id") == rid and
                                               m.get("kind") == "finished" for m in ms), timeout=60)

@@ -33,7 +33,7 @@ OBJ = "stick"
 GOAL_POS = (0.0, 0.0, 0.0)
 EVENT_KINDS = {"started", "child_solved", "node_expanded", "backtrack", "goal_reached",
                "budget_exhausted", "no_plan", "cancelled", "finished", "initial_infeasible",
-               "solver_error"}
+               "solver_error", "final_targets"}
 
 
 # ---------------------------------------------------------------------------- fake solver
@@ -97,16 +97,19 @@ def arm_contacts(n):
     return {f"C{i}": (f"arm{i}", f"stick_s{i}") for i in range(1, n + 1)}
 
 
-def make_problem(contacts, init, final, strategy="greedy", goal=None, **kw):
+def make_problem(contacts, init, final, strategy="greedy", goal=None, contact_change=0.0,
+                 **kw):
     # The fake goals carry no tolerance, so these graphs use the thesis's exact final match;
     # the default (superset with an object tolerance) is exercised on the real scenarios.
+    # contact_change 0: the thesis's cost (sum of metrics), for which these graphs were drawn.
     kw.setdefault("final_match", "exact")
     if goal is None:
         goal = Goal(object=OBJ, position=GOAL_POS)
     return PlanningProblem(contacts=contacts, initial_posture=P(init), final_posture=P(final),
                            scenario="fake_scenario", goal=goal,
-                           weights=Weights(object_distance=1.0, torque=1.0), strategy=strategy,
-                           request_id="req-1", **kw)
+                           weights=Weights(object_distance=1.0, torque=1.0,
+                                           contact_change=contact_change),
+                           strategy=strategy, request_id="req-1", **kw)
 
 
 def run_plan(problem, table, cancel=None, **kw):
@@ -126,9 +129,10 @@ def check_plan_shape(out, problem, solver):
     assert set(out["statistics"]) == {"nodes_expanded", "postures_solved", "feasible",
                                       "infeasible", "backtracks", "wall_time_s",
                                       "peak_stored_nodes", "solver_calls", "refused", "retried",
-                                      "retried_solved", "motions_not_found"}
+                                      "retried_solved", "motions_not_found", "target_solves"}
     st_ = out["statistics"]
-    assert st_["postures_solved"] == len(solver.requests) == st_["feasible"] + st_["infeasible"]
+    assert st_["postures_solved"] == len(solver.requests) == (
+        st_["feasible"] + st_["infeasible"] + st_["target_solves"])
     assert st_["infeasible"] == sum(st_["refused"].values())
     assert st_["solver_calls"] == len(solver.calls)
     assert st_["peak_stored_nodes"] <= st_["postures_solved"] + 1
@@ -145,7 +149,8 @@ def check_plan_shape(out, problem, solver):
         else:
             assert cur["transition"] == TRANSIT
             assert b == a - {cur["changed_contact"]} and cur["changed_contact"] in a
-        assert cur["cumulative_cost"] == pytest.approx(prev["cumulative_cost"] + cur["metric"])
+        assert cur["cumulative_cost"] == pytest.approx(
+            prev["cumulative_cost"] + cur["metric"] + problem.weights.contact_change)
         assert cur["result"]["status"] == "solved"
         assert is_valid_posture(b, problem.contacts)
     for p in ps:
@@ -182,7 +187,8 @@ def check_events(events, out, problem):
             assert e["cumulative_cost"] == out["postures"][-1]["cumulative_cost"]
         elif e["kind"] == "budget_exhausted":
             assert e["which"] in ("nodes", "postures", "time")
-    assert kinds.count("child_solved") == out["statistics"]["postures_solved"]
+    assert (kinds.count("child_solved") + kinds.count("final_targets")
+            == out["statistics"]["postures_solved"])
     assert kinds.count("node_expanded") == out["statistics"]["nodes_expanded"]
     assert kinds.count("backtrack") == out["statistics"]["backtracks"]
 
@@ -837,8 +843,9 @@ def test_peak_stored_nodes_bounded_on_a_larger_graph():
 
 
 # ---------------------------------------------------------------------------- property test
-def brute_force(contacts, table, init, final, n_min):
-    """Dijkstra over the fake's feasibility graph; cost = sum of metrics after the root."""
+def brute_force(contacts, table, init, final, n_min, step=0.0):
+    """Dijkstra over the fake's feasibility graph; cost = sum of (metric + step) after the
+    root."""
     if P(init) not in table:
         return "infeasible", None
     dist = {P(init): 0.0}
@@ -853,7 +860,7 @@ def brute_force(contacts, table, init, final, n_min):
         for child, _, _ in adjacent_postures(p, contacts, n_min):
             if child not in table:
                 continue
-            nd = d + fake_metric(table[child])
+            nd = d + fake_metric(table[child]) + step
             if nd < dist.get(child, math.inf):
                 dist[child] = nd
                 heapq.heappush(heap, (nd, tuple(sorted(child))))
@@ -879,17 +886,19 @@ def feasibility_graphs(draw):
     others = [p for p in postures if p != init]
     final = draw(st.sampled_from(others)) if others and draw(st.integers(0, 9)) > 0 else init
     n_min = draw(st.integers(0, 2))
-    return contacts, table, init, final, n_min
+    contact_change = draw(st.sampled_from([0.0, 0.5, 3.0]))   # 0: uniform-cost, else A*
+    return contacts, table, init, final, n_min, contact_change
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(feasibility_graphs())
 def test_property_optimal_matches_brute_force_and_beats_greedy(graph):
-    contacts, table, init, final, n_min = graph
-    expected, best = brute_force(contacts, table, init, final, n_min)
+    contacts, table, init, final, n_min, contact_change = graph
+    expected, best = brute_force(contacts, table, init, final, n_min, contact_change)
     outs = {}
     for strategy in ("greedy", "optimal"):
-        problem = make_problem(contacts, init, final, strategy, n_min=n_min)
+        problem = make_problem(contacts, init, final, strategy, n_min=n_min,
+                               contact_change=contact_change)
         out, solver, events = run_plan(problem, table)
         check_plan_shape(out, problem, solver)
         check_events(events, out, problem)

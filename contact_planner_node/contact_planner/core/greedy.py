@@ -1,11 +1,14 @@
 """Strategy ``greedy``: the thesis's Algorithm 5 (SearchTree), iterative, with backtracking.
 
 At the current node: Adj(sigma) minus visited postures, n_min filter; all children solved in one
-``solve_many`` call; the feasible ones sorted by metric (ties: sorted contact ids) and kept as this
-level's remaining children; descend into the best. A node with no feasible unvisited child is a
-dead end: go back one level and take that level's next best remaining child. A posture is
-*visited* when the search descends into it (as in the thesis: a child solved but not entered may be
-solved again, from another parent); visited postures are never entered again.
+``solve_many`` call; the feasible ones sorted (SearchRun.greedy_order: metric plus the contact
+changes still needed to the final posture, so that among near-equal children the search takes
+the one that heads for the final contacts; ties: sorted contact ids) and kept as this level's
+remaining children; descend into the best. A node with no feasible unvisited child is a dead end:
+go back one level and take that level's next best remaining child. A posture (a node's identity,
+tree.node_key: its contacts and which final contacts sit at their targets) is *visited* when the
+search descends into it (as in the thesis: a child solved but not entered may be solved again,
+from another parent); visited postures are never entered again.
 
 Goal test: on the root, then on each solved child as soon as its batch returns (among goal
 children the best metric wins) -- the search stops there instead of descending elsewhere first.
@@ -21,9 +24,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from .postures import posture_key
 from .run import SearchRun
-from .tree import Node
 
 
 @dataclass
@@ -32,26 +33,22 @@ class _Level:
     remaining: deque = field(default_factory=deque)
 
 
-def _order(node: Node):
-    return (node.metric, posture_key(node.posture))
-
-
 def search_greedy(run: SearchRun, root: Node) -> None:
     """Runs until a Stop is raised (goal_reached, no_plan, budget_exhausted, cancelled, ...)."""
     store = run.store
     if run.is_goal(root):
         run.reached(root)
-    visited = {root.posture}
+    visited = {root.key}
     stack: list[_Level] = []
     current = root
     while True:
-        children = run.children_of(current, lambda p: p in visited)
+        children = run.children_of(current, lambda key: key in visited)
         evaluated = run.expand(current, children)
         nodes = [run.add_node(ev, current) for ev in evaluated if ev.feasible]
-        goals = sorted((n for n in nodes if run.is_goal(n)), key=_order)
+        goals = sorted((n for n in nodes if run.is_goal(n)), key=run.greedy_order)
         if goals:
             run.reached(goals[0])
-        stack.append(_Level(current, deque(sorted(nodes, key=_order))))
+        stack.append(_Level(current, deque(sorted(nodes, key=run.greedy_order))))
 
         # choose the next node: best remaining child of the deepest level that has one
         while True:
@@ -63,13 +60,13 @@ def search_greedy(run: SearchRun, root: Node) -> None:
             nxt = None
             while level.remaining:
                 candidate = level.remaining.popleft()
-                if candidate.posture in visited:
+                if candidate.key in visited:
                     store.release(candidate)
                     continue
                 nxt = candidate
                 break
             if nxt is not None:
-                visited.add(nxt.posture)
+                visited.add(nxt.key)
                 current = nxt
                 break
             stack.pop()
@@ -87,10 +84,11 @@ def _revive(run: SearchRun, visited: set) -> list:
     def accept(parent, ev):
         by_parent.setdefault(parent.id, (parent, []))[1].append(run.add_node(ev, parent))
 
-    run.retry_refused(lambda parent, child: child in visited, accept)
+    run.retry_refused(lambda parent, key: key in visited, accept)
     goals = sorted((n for _, nodes in by_parent.values() for n in nodes if run.is_goal(n)),
-                   key=_order)
+                   key=run.greedy_order)
     if goals:
         run.reached(goals[0])
     levels = sorted(by_parent.values(), key=lambda item: (item[0].depth, item[0].id))
-    return [_Level(parent, deque(sorted(nodes, key=_order))) for parent, nodes in levels]
+    return [_Level(parent, deque(sorted(nodes, key=run.greedy_order)))
+            for parent, nodes in levels]

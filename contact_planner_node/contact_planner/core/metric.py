@@ -1,9 +1,16 @@
-"""The planner's metric and goal test, computed from a posture result (docs/contracts.md).
+"""The planner's metric, step cost, heuristic and goal test (docs/contracts.md).
 
     metric(result) = w1 * ||p_object - p_goal||^2 + w2 * ||tau||^2
+    step cost      = metric(child) + w3          (w3: weights.contact_change, one contact change)
 
 ``p_object`` is ``result["entities"][goal.object]["base"]["position"]``; ``tau`` gathers the
 ``"torques"`` values of every entity. Without a goal position the distance term is 0.
+
+Every transition adds or removes one contact, so a posture P still needs at least
+``changes_to_final(P)`` transitions (the final contacts it lacks; with the exact match, also the
+ones it has too many), each costing at least w3: ``w3 * changes_to_final(P)`` never overestimates
+the cost still to pay (admissible) and drops by at most w3 per transition (consistent), which is
+what keeps the optimal strategy optimal when it uses it as its heuristic.
 """
 
 from __future__ import annotations
@@ -42,8 +49,12 @@ class Goal:
 class Weights:
     object_distance: float = 1.0  # w1
     torque: float = 1.0e-4  # w2
+    # w3: the cost of one contact change, paid by every posture after the root. It makes the
+    # search prefer fewer changes and gives it a heuristic; 0 is the thesis's cost.
+    contact_change: float = 1.0
 
     def as_dict(self) -> dict:
+        """The posture request's weights (the posture generator does not know contact_change)."""
         return {"object_distance": self.object_distance, "torque": self.torque}
 
 
@@ -98,6 +109,13 @@ def metric(result: dict, weights: Weights, goal: Optional[Goal]) -> float:
     if not math.isfinite(value):
         raise MetricError("non-finite metric")
     return float(value)
+
+
+def changes_to_final(posture: Iterable[str], final: Iterable[str], mode: str = EXACT) -> int:
+    """The fewest transitions from ``posture`` to one that matches ``final`` (one contact each)."""
+    posture, final = frozenset(posture), frozenset(final)
+    missing = len(final - posture)
+    return missing + len(posture - final) if mode == EXACT else missing
 
 
 def posture_matches_final(posture: Iterable[str], final: Iterable[str], mode: str = EXACT) -> bool:

@@ -1,15 +1,20 @@
-"""Strategy ``optimal``: the minimal-cumulative-cost path, by uniform-cost search (Dijkstra).
+"""Strategy ``optimal``: the minimal-cumulative-cost path, by A* search.
 
-Cost: ``g(root) = 0`` and ``g(child) = g(parent) + metric(child)``: the sum of the metrics of the
-postures after the root (the root is common to every path, so counting it would not change the
-answer). Metrics are >= 0, so the first goal node popped from the frontier is optimal.
+Cost: ``g(root) = 0`` and ``g(child) = g(parent) + metric(child) + w3`` (w3 =
+weights.contact_change): the sum of the step costs of the postures after the root (the root is
+common to every path, so counting it would not change the answer). The frontier is ordered by
+``g + h``, h = SearchRun.heuristic: w3 times the contact changes still needed to match the final
+posture. Step costs are >= w3 and h drops by at most w3 per transition (consistent, hence
+admissible), so the first goal node popped from the frontier is optimal, as with uniform-cost
+search (h = 0 when w3 = 0: Dijkstra), and fewer nodes are expanded before it.
 
-State identity: the state is the posture (contact set). The configuration that realises a posture
+State identity: the state is the posture (its contact set, and which final contacts sit at their
+targets: tree.node_key, run.py's "Final targets"). The configuration that realises a posture
 depends on the path (memory constraint, warm start); the search keeps, per posture, the node
 reached with the lowest g while it waits in the frontier, and once a posture is expanded (closed)
 its configuration is final: the first-expanded, cheapest path's. Closed postures are never solved
-again; with metrics >= 0 no later path could reach them more cheaply. A child whose posture waits
-in the frontier with g <= g(parent) is not even solved (it cannot be improved).
+again; with a consistent h no later path could reach them more cheaply. A child whose posture
+waits in the frontier with g <= g(parent) + w3 is not even solved (it cannot be improved).
 
 Memory: only generated feasible nodes are stored, each with its result once and a parent pointer;
 closed nodes stay only while a stored descendant (or the pinned best partial node) needs them.
@@ -33,42 +38,44 @@ from .tree import Node
 def search_optimal(run: SearchRun, root: Node) -> None:
     store = run.store
     tie = itertools.count()
-    frontier: list = [(0.0, next(tie), root.id)]
-    open_best: dict = {root.posture: root.id}  # posture -> id of its cheapest frontier node
+    step = run.problem.weights.contact_change
+    frontier: list = [(run.heuristic(root.posture), next(tie), root.id)]
+    open_best: dict = {root.key: root.id}  # identity -> id of its cheapest frontier node
     closed: set = set()
 
-    def cannot_improve(p, g) -> bool:
-        if p in closed:
+    def cannot_improve(key, g_parent) -> bool:
+        if key in closed:
             return True
-        other = store.get(open_best.get(p))
-        return other is not None and other.cost <= g
+        other = store.get(open_best.get(key))
+        return other is not None and other.cost <= g_parent + step
 
     def push(parent: Node, ev) -> None:
-        g = parent.cost + ev.metric
-        other = store.get(open_best.get(ev.adjacent.child))
-        if other is not None and other.cost <= g:
-            return
         child = run.add_node(ev, parent)
+        other = store.get(open_best.get(child.key))
+        if child.key in closed or (other is not None and other.cost <= child.cost):
+            store.release(child)   # a free contact that landed on a posture already reached
+            return
         if other is not None:
             store.release(other)
-        open_best[child.posture] = child.id
-        heapq.heappush(frontier, (child.cost, next(tie), child.id))
+        open_best[child.key] = child.id
+        heapq.heappush(frontier, (child.cost + run.heuristic(child.posture), next(tie),
+                                  child.id))
 
     while True:
         while frontier:
             _, _, node_id = heapq.heappop(frontier)
             node = store.get(node_id)
-            if node is None or open_best.get(node.posture) != node_id:
+            if node is None or open_best.get(node.key) != node_id:
                 continue  # superseded by a cheaper node of the same posture
-            del open_best[node.posture]
+            del open_best[node.key]
             if run.is_goal(node):
                 run.reached(node)
-            closed.add(node.posture)
-            children = run.children_of(node, lambda p, g=node.cost: cannot_improve(p, g))
+            closed.add(node.key)
+            children = run.children_of(node, lambda key, g=node.cost: cannot_improve(key, g))
             for ev in run.expand(node, children):
                 if ev.feasible:
                     push(node, ev)
             store.release(node)
-        if not run.retry_refused(lambda parent, p: cannot_improve(p, parent.cost), push):
+        if not run.retry_refused(lambda parent, key: cannot_improve(key, parent.cost), push):
             break
     run.no_plan(f"the frontier is empty ({len(closed)} postures expanded)")

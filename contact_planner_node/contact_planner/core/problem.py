@@ -68,6 +68,9 @@ class PlanningProblem:
     # options; a child whose motion is not found is refused); False: postures only
     motions: bool = True
     motion_options: dict = field(default_factory=dict)
+    # solve the final posture once on its own and, for every transfer that makes one of its
+    # contacts, also try that contact where this solve puts it (run.py, "Final targets")
+    place_final_contacts: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "initial_posture", frozenset(self.initial_posture))
@@ -101,7 +104,7 @@ class PlanningProblem:
             raise ProblemError("n_min", "must be a non-negative integer")
         if self.final_match not in FINAL_MATCH_MODES:
             raise ProblemError("final_match", f"must be one of {FINAL_MATCH_MODES}")
-        for name in ("object_distance", "torque"):
+        for name in ("object_distance", "torque", "contact_change"):
             w = getattr(self.weights, name)
             if not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
                 raise ProblemError(f"weights.{name}", "must be a finite number >= 0")
@@ -138,8 +141,9 @@ class PlanningProblem:
                     for k in ("x", "y", "theta")):
                 raise ProblemError(f"initial_locations.{cid}",
                                    "must be {x, y, theta} with finite numbers")
-        if not isinstance(self.motions, bool):
-            raise ProblemError("motions", "must be true or false")
+        for name in ("motions", "place_final_contacts"):
+            if not isinstance(getattr(self, name), bool):
+                raise ProblemError(name, "must be true or false")
         if not isinstance(self.motion_options, dict):
             raise ProblemError("motion_options", "must be an object")
 
@@ -150,10 +154,10 @@ class PlanningProblem:
 
         Keys: scenario | system, contacts ({id: [a, b]} or {id: {"surfaces": [a, b]}}),
         initial_posture, final_posture, goal {object, position, tolerance, quaternion},
-        weights {object_distance, torque}, strategy, n_min, final_match,
+        weights {object_distance, torque, contact_change}, strategy, n_min, final_match,
         budgets {max_nodes, max_postures, time_limit_s}, options, retry_options (absent: the
         defaults, null: no retries), initial_locations, keep_contacts, request_id, motions,
-        motion_options.
+        motion_options, place_final_contacts.
         """
         if not isinstance(d, Mapping):
             raise ProblemError("problem", "must be an object")
@@ -194,7 +198,9 @@ class PlanningProblem:
         raw_b = d.get("budgets") or {}
         try:
             weights = Weights(object_distance=float(raw_w.get("object_distance", 1.0)),
-                              torque=float(raw_w.get("torque", 1.0e-4)))
+                              torque=float(raw_w.get("torque", 1.0e-4)),
+                              contact_change=float(raw_w.get("contact_change",
+                                                             Weights.contact_change)))
             t = raw_b.get("time_limit_s")
             budgets = Budgets(max_nodes=raw_b.get("max_nodes"),
                               max_postures=raw_b.get("max_postures"),
@@ -223,7 +229,8 @@ class PlanningProblem:
                       keep_contacts=frozenset(_contact_ids(pick("keep_contacts", []),
                                                            "keep_contacts")),
                       motions=d.get("motions", True),
-                      motion_options=dict(d.get("motion_options") or {}))
+                      motion_options=dict(d.get("motion_options") or {}),
+                      place_final_contacts=d.get("place_final_contacts", True))
         problem.validate()
         return problem
 

@@ -99,14 +99,16 @@ def build_root_request(*, scenario, system, contacts, goal, weights, options, re
 def build_child_request(*, scenario, system, parent_posture: Iterable[str], parent_result: dict,
                         child_posture: Iterable[str], goal, weights, options,
                         request_id: str, motion_options: Optional[dict] = None,
-                        warm_start: bool = True) -> dict:
+                        warm_start: bool = True, placed: Optional[dict] = None) -> dict:
     """motion_options None: no motion asked; a dict (maybe empty): the motion from the parent.
     warm_start False: no initial guess (the scenario's is used), for another posture of the
-    same contacts than the parent's configuration leads to."""
+    same contacts than the parent's configuration leads to. placed: where new contacts of the
+    child must be made ({id: {x, y, theta}}), beside the kept ones' memory."""
     kept = frozenset(parent_posture) & frozenset(child_posture)
+    fixed = {**fixed_locations_from(parent_result, kept), **(placed or {})}
     request = build_request(scenario=scenario, system=system, contacts=child_posture, goal=goal,
                             weights=weights, options=options, request_id=request_id,
-                            fixed_locations=fixed_locations_from(parent_result, kept),
+                            fixed_locations=dict(sorted(fixed.items())),
                             initial_guess=initial_guess_from(parent_result) if warm_start
                             else None)
     if motion_options is not None:

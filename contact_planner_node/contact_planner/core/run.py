@@ -2,6 +2,21 @@
 
 Strategies (greedy.py, optimal.py) stop the run by raising :class:`Stop`; search.plan turns the
 stop into the plan JSON.
+
+Final targets. A kept contact stays where it was made (the memory constraint), so a contact of
+the final posture made early, wherever that posture's own objective put it, may be in a place
+from which the final posture cannot bring the object to its goal (a stick handed over near its
+end, then held at arm's length). So, when a search would end no_plan and the goal test has a
+tolerance, the run solves the final posture once on its own (warm-started from the root, the
+kept contacts where the root has them): if that posture reaches the goal, its locations of the
+final contacts are their *targets*, and the search runs once more from the root (search.py).
+There, every transfer that makes a final contact is offered twice: with the contact free (the
+thesis's child) and with the contact at its target. Plans that the thesis's children already
+reach pay nothing for this. A node's identity is its contact set plus the final
+contacts it holds at their targets (within PLACED_TOLERANCE), so the search can come back to a
+contact set with a final contact moved onto its target: a re-grasp is a transit that releases it
+followed by the transfer that makes it at its target, while other contacts hold the object. The
+identities stay finite (at most 2^|final| per contact set), so both strategies still end.
 """
 
 from __future__ import annotations
@@ -9,15 +24,20 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
-from .metric import MetricError, is_goal, metric
-from .postures import Adjacent, Posture, adjacent_postures, posture_key
+from .metric import MetricError, changes_to_final, is_goal, metric
+from .postures import (TRANSFER, Adjacent, Posture, adjacent_postures, invalid_reason,
+                       posture_key)
 from .problem import PlanningProblem
-from .requests import build_child_request, build_root_request
+from .requests import (build_child_request, build_request, build_root_request,
+                       fixed_locations_from, initial_guess_from, locations_by_id)
 from .solver_interface import (PROVEN, RETRYABLE, Cancelled, PostureSolver, SolverUnavailable,
                                is_feasible)
-from .tree import Node, NodeStore
+from .tree import Node, NodeStore, node_key
+
+# a contact is at its target when its location is within these of the target's (m, m, rad)
+PLACED_TOLERANCE = (0.01, 0.01, 0.05)
 
 # plan statuses
 GOAL_REACHED = "goal_reached"
@@ -39,7 +59,7 @@ def empty_statistics() -> dict:
             "backtracks": 0, "wall_time_s": 0.0, "peak_stored_nodes": 0, "solver_calls": 0,
             "refused": {"unreachable": 0, "infeasible": 0, "not_found": 0, "time_limit": 0,
                         "other": 0},
-            "retried": 0, "retried_solved": 0, "motions_not_found": 0}
+            "retried": 0, "retried_solved": 0, "motions_not_found": 0, "target_solves": 0}
 
 
 class Stop(Exception):
@@ -52,6 +72,14 @@ class Stop(Exception):
         self.node = node
 
 
+class Candidate(NamedTuple):
+    """A child to solve: an adjacent posture and, for a transfer that makes a final contact at
+    its target, that target location ({x, y, theta}); None: the new contact is free."""
+
+    adjacent: Adjacent
+    target: Optional[dict] = None
+
+
 @dataclass
 class Evaluated:
     """A solved child before the strategy decides to store it."""
@@ -61,6 +89,7 @@ class Evaluated:
     status: str
     feasible: bool
     metric: Optional[float]
+    target: Optional[dict] = None
 
 
 @dataclass
@@ -69,7 +98,7 @@ class Refused:
     search answers no_plan."""
 
     parent: Node
-    adjacent: Adjacent
+    candidate: Candidate
     status: str
 
 
@@ -91,6 +120,7 @@ class SearchRun:
         self.refused: list[Refused] = []      # unproven refusals not yet retried
         self.failed_retries = 0               # refused again after their retry
         self.not_retried = 0                  # unproven refusals while retry_options is off
+        self.targets: dict = {}               # final contact id -> target location
 
     # ------------------------------------------------------------------ events / time
     def elapsed(self) -> float:
@@ -170,7 +200,7 @@ class SearchRun:
         return results
 
     def _evaluate(self, adjacent: Adjacent, result, parent: Optional[Node], batch_time: float,
-                  retry: bool = False):
+                  retry: bool = False, target: Optional[dict] = None):
         p = self.problem
         status = result.get("status") if isinstance(result, dict) else None
         feasible, value = is_feasible(result), None
@@ -200,9 +230,10 @@ class SearchRun:
                   status=status if status is not None else "missing",
                   metric=value, solve_time_s=solve_time, **({"reason": reason} if reason else {}),
                   **({"retry": True} if retry else {}),
+                  **({"at_target": True} if target is not None else {}),
                   **({"message": refusal} if isinstance(refusal, str) and refusal else {}))
         return Evaluated(adjacent, result if isinstance(result, dict) else {}, status, feasible,
-                         value)
+                         value, target)
 
     def solve_root(self) -> Node:
         """The initial posture, solved again with retry_options when refused without a proof:
@@ -234,11 +265,103 @@ class SearchRun:
         return self._evaluate(Adjacent(p.initial_posture, None, None), result, None,
                               self.elapsed() - t, retry=retry)
 
-    def children_of(self, node: Node, exclude: Callable[[Posture], bool]) -> list:
-        """Adj(node) minus excluded postures, after the n_min filter."""
-        return [a for a in adjacent_postures(node.posture, self.problem.contacts,
-                                             self.problem.n_min, self.problem.keep_contacts)
-                if not exclude(a.child)]
+    def children_of(self, node: Node, exclude: Callable[[tuple], bool]) -> list:
+        """The candidates of Adj(node) (after the n_min filter; a transfer of a final contact
+        that has a target twice, free and at its target) whose identity (tree.node_key, as far
+        as it is known before the solve) ``exclude`` does not exclude."""
+        out = []
+        for a in adjacent_postures(node.posture, self.problem.contacts, self.problem.n_min,
+                                   self.problem.keep_contacts):
+            for candidate in self._candidates(a):
+                if not exclude(self.expected_key(node, candidate)):
+                    out.append(candidate)
+        return out
+
+    def _candidates(self, a: Adjacent) -> list:
+        if a.transition == TRANSFER and a.contact_id in self.targets:
+            return [Candidate(a), Candidate(a, self.targets[a.contact_id])]
+        return [Candidate(a)]
+
+    def expected_key(self, parent: Node, candidate: Candidate) -> tuple:
+        """The child's identity as its request fixes it: its contacts, the parent's placed final
+        contacts that it keeps, the new one if it is made at its target. (A free new contact
+        may still land on its target: the stored node's key says so.)"""
+        child = candidate.adjacent.child
+        placed = parent.placed & child
+        if candidate.target is not None:
+            placed = placed | {candidate.adjacent.contact_id}
+        return node_key(child, placed)
+
+    def _child_request(self, parent: Node, candidate: Candidate, options: dict, offset: int,
+                       warm_start: bool = True) -> dict:
+        p = self.problem
+        placed = ({candidate.adjacent.contact_id: candidate.target}
+                  if candidate.target is not None else None)
+        return build_child_request(scenario=p.scenario, system=p.system,
+                                   parent_posture=parent.posture, parent_result=parent.result,
+                                   child_posture=candidate.adjacent.child, goal=p.goal,
+                                   weights=p.weights, options=options,
+                                   request_id=self._request_id(offset),
+                                   motion_options=p.motion_options if p.motions else None,
+                                   warm_start=warm_start, placed=placed)
+
+    # ------------------------------------------------------------------ final targets
+    def solve_targets(self, root: Node) -> bool:
+        """The final posture solved on its own, once; its final contacts' locations become
+        targets if it reaches the goal (see the module's docstring). Returns whether there are
+        targets now. Skipped without a goal tolerance (then where a contact is does not decide
+        the goal test) or when the request turns it off."""
+        p = self.problem
+        goal = p.goal
+        movable = p.final_posture - p.keep_contacts
+        contacts = p.final_posture | p.keep_contacts
+        if (self.stats["target_solves"] or not p.place_final_contacts or not movable
+                or goal is None or not goal.has_position or goal.tolerance is None
+                or invalid_reason(contacts, p.contacts)):
+            return False
+        self.check_batch(1)
+        request = build_request(scenario=p.scenario, system=p.system, contacts=contacts,
+                                goal=goal, weights=p.weights, options=self._options(),
+                                request_id=self._request_id(0),
+                                fixed_locations=fixed_locations_from(root.result,
+                                                                     p.keep_contacts),
+                                initial_guess=initial_guess_from(root.result))
+        (result,) = self._solve([request])
+        self.stats["target_solves"] += 1
+        status = result.get("status") if isinstance(result, dict) else None
+        reaches = is_feasible(result) and is_goal(contacts, result, p.final_posture, goal,
+                                                  p.final_match)
+        if reaches:
+            locations = locations_by_id(result)
+            self.targets = {cid: locations[cid] for cid in posture_key(movable)
+                            if cid in locations}
+        self.emit("final_targets", contacts=list(posture_key(contacts)),
+                  status=status if status is not None else "missing", reaches_goal=reaches,
+                  targets=dict(self.targets))
+        return bool(self.targets)
+
+    def placed_in(self, posture: Posture, result: dict) -> frozenset:
+        """The contacts of ``posture`` that ``result`` holds at their targets."""
+        if not self.targets:
+            return frozenset()
+        locations = locations_by_id(result)
+        return frozenset(cid for cid in posture & self.targets.keys()
+                         if cid in locations and _near(locations[cid], self.targets[cid]))
+
+    # ------------------------------------------------------------------ heuristic, order
+    def heuristic(self, posture: Posture) -> float:
+        """A lower bound of the cost from ``posture`` to the goal (metric.py): admissible and
+        consistent, so the optimal strategy stays optimal."""
+        p = self.problem
+        return p.weights.contact_change * changes_to_final(posture, p.final_posture,
+                                                           p.final_match)
+
+    def greedy_order(self, node: Node) -> tuple:
+        """How greedy ranks siblings: metric plus the contact changes still needed, a final
+        contact away from its target counting two (release, re-make); then the contacts."""
+        misplaced = len((node.posture & self.targets.keys()) - node.placed)
+        pull = self.heuristic(node.posture) + 2 * self.problem.weights.contact_change * misplaced
+        return (node.metric + pull, posture_key(node.posture), -len(node.placed))
 
     def expand(self, node: Node, children: list) -> list:
         """Check budgets, emit node_expanded, solve all children in ONE solve_many call."""
@@ -249,54 +372,42 @@ class SearchRun:
                   cumulative_cost=node.cost, n_children=len(children))
         if not children:
             return []
-        p = self.problem
         options = self._options()
-        requests = [build_child_request(scenario=p.scenario, system=p.system,
-                                        parent_posture=node.posture, parent_result=node.result,
-                                        child_posture=a.child, goal=p.goal, weights=p.weights,
-                                        options=options, request_id=self._request_id(i),
-                                        motion_options=(p.motion_options if p.motions
-                                                        else None))
-                    for i, a in enumerate(children)]
+        requests = [self._child_request(node, c, options, i) for i, c in enumerate(children)]
         t = self.elapsed()
         results = self._solve(requests)
         batch_time = self.elapsed() - t
-        evaluated = [self._evaluate(a, r, node, batch_time) for a, r in zip(children, results)]
-        for ev in evaluated:
+        evaluated = [self._evaluate(c.adjacent, r, node, batch_time, target=c.target)
+                     for c, r in zip(children, results)]
+        for c, ev in zip(children, evaluated):
             if ev.feasible or ev.status not in RETRYABLE + (MOTION_NOT_FOUND,):
                 continue
             if self.problem.retry_options:
                 self.store.hold(node)   # its result is the retry's warm start
-                self.refused.append(Refused(node, ev.adjacent, ev.status))
+                self.refused.append(Refused(node, c, ev.status))
             else:
                 self.not_retried += 1
         return evaluated
 
-    def retry_refused(self, skip: Callable[[Node, Posture], bool],
+    def retry_refused(self, skip: Callable[[Node, tuple], bool],
                       accept: Callable[[Node, "Evaluated"], None]) -> int:
         """Solve again, in one batch and with problem.retry_options (a larger budget, more
         starts), every child refused without a proof that the strategy still wants (``skip``
         says which it does not), and hand each one now feasible to ``accept(parent, ev)``,
-        which stores it (while its parent is still held). Each child is retried once. Returns
-        how many were accepted."""
+        which stores it (while its parent is still held). ``skip`` gets the parent and the
+        child's expected identity. Each child is retried once. Returns how many were
+        accepted."""
         waiting, self.refused = self.refused, []
-        wanted = [r for r in waiting if not skip(r.parent, r.adjacent.child)]
+        wanted = [r for r in waiting
+                  if not skip(r.parent, self.expected_key(r.parent, r.candidate))]
         try:
             if not wanted:
                 return []
             self.check_batch(len(wanted))
-            p = self.problem
             options = self._options(retry=True)
-            requests = [build_child_request(scenario=p.scenario, system=p.system,
-                                            parent_posture=r.parent.posture,
-                                            parent_result=r.parent.result,
-                                            child_posture=r.adjacent.child, goal=p.goal,
-                                            weights=p.weights, options=options,
-                                            request_id=self._request_id(i),
-                                            motion_options=(p.motion_options if p.motions
-                                                            else None),
-                                            # another posture of the same contacts, whose
-                                            # motion from the parent may exist
+            # a motion not found: another posture of the same contacts (not warm-started from
+            # the parent) may have one
+            requests = [self._child_request(r.parent, r.candidate, options, i,
                                             warm_start=r.status != MOTION_NOT_FOUND)
                         for i, r in enumerate(wanted)]
             t = self.elapsed()
@@ -304,7 +415,8 @@ class SearchRun:
             batch_time = self.elapsed() - t
             revived = 0
             for r, result in zip(wanted, results):
-                ev = self._evaluate(r.adjacent, result, r.parent, batch_time, retry=True)
+                ev = self._evaluate(r.candidate.adjacent, result, r.parent, batch_time,
+                                    retry=True, target=r.candidate.target)
                 if ev.feasible:
                     accept(r.parent, ev)
                     revived += 1
@@ -320,9 +432,12 @@ class SearchRun:
 
     # ------------------------------------------------------------------ nodes
     def add_node(self, ev: Evaluated, parent: Optional[Node]) -> Node:
-        node = self.store.add(posture=ev.adjacent.child, parent=parent, result=ev.result,
+        child = ev.adjacent.child
+        node = self.store.add(posture=child, parent=parent, result=ev.result,
                               metric=ev.metric, transition=ev.adjacent.transition,
-                              changed_contact=ev.adjacent.contact_id)
+                              changed_contact=ev.adjacent.contact_id,
+                              step_cost=self.problem.weights.contact_change,
+                              placed=self.placed_in(child, ev.result))
         if self.best is None or (node.metric, node.cost) < (self.best.metric, self.best.cost):
             old, self.best = self.best, node
             self.store.pin(node)
@@ -340,7 +455,8 @@ class SearchRun:
                    f"({node.depth} transitions), cumulative cost {node.cost:.6g}", node)
 
     def no_plan(self, explored: str) -> None:
-        self.emit("no_plan")
+        """Raises the no_plan stop; search.plan emits its event (unless a second search with
+        the final targets finds a plan)."""
         raise Stop(NO_PLAN, f"no plan: {explored}{self._refusals()}")
 
     def _refusals(self) -> str:
@@ -358,6 +474,13 @@ class SearchRun:
         if refused["other"]:
             parts.append(f"{refused['other']} unusable results")
         return f"; of the refused children: {', '.join(parts)}" if parts else ""
+
+
+def _near(location: dict, target: dict) -> bool:
+    dx, dy, dtheta = PLACED_TOLERANCE
+    turn = (location["theta"] - target["theta"] + math.pi) % (2 * math.pi) - math.pi
+    return (abs(location["x"] - target["x"]) <= dx and abs(location["y"] - target["y"]) <= dy
+            and abs(turn) <= dtheta)
 
 
 def _fmt(p) -> str:

@@ -17,13 +17,16 @@ Plan JSON::
 ``postures`` is the plan (root .. goal) when the goal is reached; otherwise the best partial path:
 root .. the stored node with the lowest metric (ties: lowest cumulative cost) -- just the root if
 nothing better was found, empty for initial_infeasible or a stop before the root was solved.
-``cumulative_cost`` = sum of the metrics of the postures after the root (root: 0).
+``cumulative_cost`` = sum of the step costs (metric + weights.contact_change) of the postures
+after the root (root: 0).
 
 Events (``events(dict)``), each with ``kind``, ``request_id``, ``seq`` (0, 1, 2, ...) and
 ``time_s`` (since the start):
   started {strategy, initial_posture, final_posture}
   child_solved {contacts, parent (None for the root), transition, changed_contact, status,
-                metric (None unless feasible), solve_time_s}
+                metric (None unless feasible), solve_time_s[, at_target]}
+  final_targets {contacts, status, reaches_goal, targets}  (the final posture on its own, when
+                the search would end no_plan; run.py)
   node_expanded {contacts, depth, metric, cumulative_cost, n_children}
   backtrack {from, to}                      (greedy)
   goal_reached {contacts, cumulative_cost}
@@ -57,6 +60,22 @@ def posture_entry(node: Node) -> dict:
             "cumulative_cost": node.cost}
 
 
+def _search(run: SearchRun, root: Node) -> None:
+    """The strategy's search; when it ends no_plan, once more with the final posture's targets
+    (run.py, "Final targets"), if the final posture on its own reaches the goal."""
+    search = _STRATEGIES[run.problem.strategy]
+    run.store.hold(root)   # the second search starts from it again
+    try:
+        search(run, root)
+    except Stop as stop:
+        if stop.status != NO_PLAN or not run.solve_targets(root):
+            raise
+        search(run, root)
+    finally:
+        run.store.unhold(root)
+    raise AssertionError("search strategy returned without a Stop")  # pragma: no cover
+
+
 def plan(problem: PlanningProblem, solver: PostureSolver,
          events: Optional[Callable[[dict], None]] = None,
          cancel: Optional[Callable[[], bool]] = None, *,
@@ -73,10 +92,11 @@ def plan(problem: PlanningProblem, solver: PostureSolver,
              final_posture=sorted(problem.final_posture))
     try:
         root = run.solve_root()
-        _STRATEGIES[problem.strategy](run, root)
-        raise AssertionError("search strategy returned without a Stop")  # pragma: no cover
+        _search(run, root)
     except Stop as stop:
         status, message, node = stop.status, stop.message, stop.node
+    if status == NO_PLAN:
+        run.emit("no_plan")
     if node is None:
         node = run.best
     postures = [] if node is None else [posture_entry(n) for n in run.store.path(node)]

@@ -22,10 +22,13 @@ class Node:
     parent: Optional[int]  # parent node id, None for the root
     result: dict
     metric: float
-    cost: float  # cumulative cost g (see search.py for the definition)
+    cost: float  # cumulative cost g: the step costs (metric + contact_change) after the root
     depth: int
     transition: Optional[str]  # None (root) | "transfer" | "transit"
     changed_contact: Optional[str]
+    # the final posture's contacts that this posture holds where the final posture's own solve
+    # puts them (run.py, "Final targets"): with the contacts, what tells two nodes apart
+    placed: frozenset = frozenset()
     n_children: int = 0  # stored nodes whose parent this is
     released: bool = False
     pinned: bool = False
@@ -33,6 +36,15 @@ class Node:
     @property
     def contacts(self) -> list:
         return list(posture_key(self.posture))
+
+    @property
+    def key(self) -> tuple:
+        """The search state: the contact set, and which final contacts sit at their target."""
+        return node_key(self.posture, self.placed)
+
+
+def node_key(posture, placed=frozenset()) -> tuple:
+    return (frozenset(posture), frozenset(placed))
 
 
 class NodeStore:
@@ -51,13 +63,17 @@ class NodeStore:
         return None if node_id is None else self._nodes.get(node_id)
 
     def add(self, *, posture: Posture, parent: Optional[Node], result: dict, metric: float,
-            transition: Optional[str] = None, changed_contact: Optional[str] = None) -> Node:
+            transition: Optional[str] = None, changed_contact: Optional[str] = None,
+            step_cost: float = 0.0, placed: frozenset = frozenset()) -> Node:
+        """step_cost: what the path pays beyond the posture's metric to reach it from its parent
+        (the contact change)."""
         node = Node(id=self._next_id, posture=frozenset(posture),
                     parent=None if parent is None else parent.id, result=result,
                     metric=float(metric),
-                    cost=0.0 if parent is None else parent.cost + float(metric),
+                    cost=0.0 if parent is None else parent.cost + float(metric) + step_cost,
                     depth=0 if parent is None else parent.depth + 1,
-                    transition=transition, changed_contact=changed_contact)
+                    transition=transition, changed_contact=changed_contact,
+                    placed=frozenset(placed))
         self._next_id += 1
         self._nodes[node.id] = node
         if parent is not None:
