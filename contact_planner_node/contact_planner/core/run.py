@@ -6,8 +6,8 @@ stop into the plan JSON.
 Final targets. A kept contact stays where it was made (the memory constraint), so a contact of
 the final posture made early, wherever that posture's own objective put it, may be in a place
 from which the final posture cannot bring the object to its goal (a stick handed over near its
-end, then held at arm's length). So, when a search would end no_plan and the goal test has a
-tolerance, the run solves the final posture once on its own (warm-started from the root, the
+end, then held at arm's length). So, when a search would end no_plan after it reached the final
+contacts out of the goal's tolerance, the run solves the final posture once on its own (warm-started from the root, the
 kept contacts where the root has them): if that posture reaches the goal, its locations of the
 final contacts are their *targets*, and the search runs once more from the root (search.py).
 There, every transfer that makes a final contact is offered twice: with the contact free (the
@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Optional
 
-from .metric import MetricError, changes_to_final, is_goal, metric
+from .metric import MetricError, changes_to_final, is_goal, metric, posture_matches_final
 from .postures import (TRANSFER, Adjacent, Posture, adjacent_postures, invalid_reason,
                        posture_key)
 from .problem import PlanningProblem
@@ -121,6 +121,7 @@ class SearchRun:
         self.failed_retries = 0               # refused again after their retry
         self.not_retried = 0                  # unproven refusals while retry_options is off
         self.targets: dict = {}               # final contact id -> target location
+        self.final_contacts_missed = False    # a posture with the final contacts missed the goal
 
     # ------------------------------------------------------------------ events / time
     def elapsed(self) -> float:
@@ -310,12 +311,14 @@ class SearchRun:
         """The final posture solved on its own, once; its final contacts' locations become
         targets if it reaches the goal (see the module's docstring). Returns whether there are
         targets now. Skipped without a goal tolerance (then where a contact is does not decide
-        the goal test) or when the request turns it off."""
+        the goal test), when no posture with the final contacts was reached (then where they
+        are did not stop the search), or when the request turns it off."""
         p = self.problem
         goal = p.goal
         movable = p.final_posture - p.keep_contacts
         contacts = p.final_posture | p.keep_contacts
         if (self.stats["target_solves"] or not p.place_final_contacts or not movable
+                or not self.final_contacts_missed
                 or goal is None or not goal.has_position or goal.tolerance is None
                 or invalid_reason(contacts, p.contacts)):
             return False
@@ -447,12 +450,19 @@ class SearchRun:
 
     def is_goal(self, node: Node) -> bool:
         p = self.problem
-        return is_goal(node.posture, node.result, p.final_posture, p.goal, p.final_match)
+        if not is_goal(node.posture, node.result, p.final_posture, p.goal, p.final_match):
+            # the final contacts made, the object out of tolerance: where they are may be why
+            self.final_contacts_missed |= posture_matches_final(node.posture, p.final_posture,
+                                                                p.final_match)
+            return False
+        return True
 
     def reached(self, node: Node) -> None:
         self.emit("goal_reached", contacts=node.contacts, cumulative_cost=node.cost)
+        second = (f"; by the second search, with {', '.join(sorted(node.placed))} at the final "
+                  "posture's target" if node.placed else "")
         raise Stop(GOAL_REACHED, f"goal reached: {node.depth + 1} postures "
-                   f"({node.depth} transitions), cumulative cost {node.cost:.6g}", node)
+                   f"({node.depth} transitions), cumulative cost {node.cost:.6g}{second}", node)
 
     def no_plan(self, explored: str) -> None:
         """Raises the no_plan stop; search.plan emits its event (unless a second search with
