@@ -9,6 +9,11 @@ for path in (REPO, REPO / "posture_generator_node", REPO / "contact_planner_node
         sys.path.insert(0, str(path))
 
 
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "slow: tests that take tens of seconds (still part of the default run)")
+
+
 def pytest_sessionstart(session):
     from tests.support.ros_harness import test_domain_id
     session.config._contact_planning_domain = test_domain_id()
