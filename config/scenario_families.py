@@ -72,7 +72,8 @@ def chain(k: int, name: str | None = None, waiting: str = "ready",
           goal_x: float = GOAL_X) -> dict:
     """waiting: the pose of every arm but the first one's, which holds the stick: "ready" (the
     seed scenarios') or "upright" (joints 0: no joint loaded by gravity, so an idle arm has no
-    reason to move: the plan is then the same whether idle platforms are variables or not).
+    reason to move: the plan then has the same contact sequence whether idle platforms are
+    variables or not, though not the same costs: tests/unit/test_idle_entities_plan.py).
     goal_x: how far in front of the last arm the goal is (m; 1.35: at arm's length, which the
     last grasp must be at the stick's end to reach)."""
     if k < 1:
