@@ -263,3 +263,37 @@ def metric(result):
     goal = result["goal"]
     return planner_metric(result, Weights(object_distance=100.0, torque=1e-5),
                           Goal(object=goal["object"], position=tuple(goal["position"])))
+
+
+def _without_time(result):
+    result = json.loads(json.dumps(result))
+    del result["solver"]["time_s"]
+    return result
+
+
+def test_a_sub_systems_obstacles_are_placed_once_not_at_every_point(library):
+    """The idle platforms' items are obstacles of the sub-system: Kinematics places the
+    sub-system's own items at each point and appends the obstacles' placements, which are what
+    pinocchio places them at with every item (bit for bit)."""
+    from posture_generator.core.active import IdleEntities, Placements, SubSystem
+    from posture_generator.core.kinematics import Kinematics
+    whole = System(scenario_families.chain(4), library)
+    sub = SubSystem(whole, {"platform1", "platform2", "stick"})
+    placements = Placements(whole)
+    IdleEntities(whole).place(placements, ["platform3", "platform4"], whole.q_default)
+    sub.place_obstacles(placements)
+    system = sub.system
+    own_model, _ = system.kinematic_geometry
+    assert system.obstacles and own_model.ngeoms == len(system.geometries) - len(system.obstacles)
+    q = pin.randomConfiguration(system.model)
+    kin = Kinematics(system, q, np.zeros(system.model.nv))
+    pin.forwardKinematics(system.model, system.data, kin.q)
+    pin.updateGeometryPlacements(system.model, system.data, system.geometry_model,
+                                 system.geometry_data)
+    assert len(kin.geometry_placements) == len(system.geometries)
+    for ours, pinocchio_s in zip(kin.geometry_placements, system.geometry_data.oMg):
+        assert ours.homogeneous.tobytes() == pinocchio_s.homogeneous.tobytes()
+    # no pair of two obstacles is ever checked (neither moves)
+    obstacles = set(system.obstacles)
+    assert not [p for p in system.collision_pairs([]) if set(p) <= obstacles]
+

@@ -20,15 +20,19 @@ class Kinematics:
         # World-frame joint twists, one column per dof (linear rows first, as in pinocchio).
         self.columns = data.J.copy()
         self._gravity = None
-        pin.updateGeometryPlacements(model, data, system.geometry_model, system.geometry_data)
+        # The System's own items only: obstacles (System.add_obstacles, the idle entities of a
+        # sub-system, core/active.py) stand still, their placements computed once per solve.
+        geometry_model, geometry_data = system.kinematic_geometry
+        pin.updateGeometryPlacements(model, data, geometry_model, geometry_data)
         # This point's placements outlive the next point's computation, which overwrites data:
         # one C++ copy of each vector (listed for quick indexing; the lists refer into the
         # copies), 10x cheaper than copying the placements one by one. coal takes pinocchio's
         # SE3 as a transform as it is.
         self._joint_vector = data.oMi.copy()
         self.joint_placements = self._joint_vector.tolist()
-        self._geometry_vector = system.geometry_data.oMg.copy()
-        self.geometry_placements = self._geometry_vector.tolist()   # by System.geometries index
+        self._geometry_vector = geometry_data.oMg.copy()
+        # by System.geometries index (the obstacles last)
+        self.geometry_placements = self._geometry_vector.tolist() + system.obstacle_placements
         self.frame_placements = data.oMf
 
     @property

@@ -127,6 +127,11 @@ class System:
         # pairs never checked, as frozensets of two (entity, link)
         self.exclusions = self._parse_exclusions(self.collision.get("exclude", []))
         self.obstacles: list[int] = []   # items of other entities, fixed (add_obstacles)
+        # What Kinematics places at each point: the System's own items (a GeometryModel without
+        # the obstacles, once there are some), followed by the obstacles' world placements,
+        # which no variable moves (place_obstacles sets them).
+        self.kinematic_geometry = (geometry, self.geometry_data)
+        self.obstacle_placements: list = []
         self._checked_pairs = self._pairs_to_check()
         # (i, k) -> coal.ComputeDistance, filled by PairDistances and shared by all of them (each
         # NLP, each result): a functor resolves the two shapes' types once instead of at every
@@ -404,7 +409,13 @@ class System:
         point of the item whatever its placement (its entity's reach.item_spheres), since the
         placements change with place_obstacles. exclusions: more pairs never checked, as
         `exclusions` holds them (the whole scenario's, naming the obstacles' entities)."""
+        if self.obstacles:
+            raise ValueError("a System's obstacles are added once")
         first = len(self.geometries)
+        own = pin.GeometryModel()   # the own items, which Kinematics places at every point
+        for geometry_object in self.geometry_model.geometryObjects:
+            own.addGeometryObject(geometry_object)
+        self.kinematic_geometry = (own, pin.GeometryData(own))
         self.exclusions = self.exclusions | set(exclusions)
         for item in items:
             obstacle = pin.GeometryObject(f"{item.entity}/{item.link}/obstacle{item.index}", 0, 0,
@@ -414,6 +425,7 @@ class System:
                                                 pin.SE3(item.placement), item.shape, item.radius))
         self.geometry_data = pin.GeometryData(self.geometry_model)
         self.obstacles = list(range(first, len(self.geometries)))
+        self.obstacle_placements = [pin.SE3(self.geometries[i].placement) for i in self.obstacles]
         self._obstacle_spheres = (np.asarray(points, float).reshape(-1, 3),
                                   np.asarray(bounds, float))
         self._checked_pairs = self._pairs_to_check()
@@ -423,6 +435,8 @@ class System:
         for index, placement in zip(self.obstacles, placements):
             self.geometry_model.geometryObjects[index].placement = placement
             self.geometries[index].placement = placement
+        # what pinocchio.updateGeometryPlacements gives an item on the universe: its placement
+        self.obstacle_placements = [pin.SE3(self.geometries[i].placement) for i in self.obstacles]
 
     def _pairs_to_check(self) -> list:
         """(pair, its two bodies, a lower bound of their distance) for every pair of items the
