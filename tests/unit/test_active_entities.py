@@ -297,3 +297,27 @@ def test_a_sub_systems_obstacles_are_placed_once_not_at_every_point(library):
     obstacles = set(system.obstacles)
     assert not [p for p in system.collision_pairs([]) if set(p) <= obstacles]
 
+
+def test_idle_entities_are_computed_once_per_configuration(library):
+    """A solve's idle platforms (their placements, gravity torques, pairs with each other and
+    the world) are computed the first time they stand where they stand: the same request
+    again evaluates no pair of theirs and builds no new state, with the same result, and the
+    result is that of a generator that computes everything afresh."""
+    scenario = scenario_families.chain(4)
+    generator = generator_of(library, scenario)
+    first = _without_time(solve(generator, scenario, ["C1"], "fixed"))
+    assert first["status"] == "solved", first["message"]
+    assert first["solver"]["variables"] == ["platform1", "stick"]
+    states = dict(generator._idle._states)
+    # the idle platforms, and the floor that the result reports from its own System too
+    assert {name for name, _ in states} == {"platform2", "platform3", "platform4", "floor"}
+    evaluated = []
+    distances = generator._active._distances
+    original = distances.closer_than
+    distances.closer_than = lambda kin, pairs, threshold: (evaluated.append(len(pairs)),
+                                                           original(kin, pairs, threshold))[1]
+    again = _without_time(solve(generator, scenario, ["C1"], "fixed"))
+    assert evaluated == []
+    assert generator._idle._states == states
+    assert again == first
+    assert _without_time(solve(generator_of(library, scenario), scenario, ["C1"], "fixed")) == first

@@ -45,18 +45,29 @@ FIXED = "fixed"
 VARIABLES = "variables"
 IDLE_MODES = (FIXED, VARIABLES)
 MAX_SUBSYSTEMS = 32            # sub-systems kept per System (least recently used first out)
+# Idle entities at a configuration (IdleState) and idle pairs' verdicts (ActiveEntities) kept per
+# System, the least recently used first out: a plan's idle entities keep their configuration
+# from posture to posture, so each is computed about once per plan whatever the scene's size.
+MAX_IDLE_STATES = 256
+MAX_IDLE_VERDICTS = 1024
 EQUILIBRIUM_TOLERANCE = 1e-9   # N, N m: a free body's gravity wrench that counts as none
 
 
 class Placements:
     """World placements of a whole System's collision items (what PairDistances reads of a
     Kinematics): the world-fixed items' own, and those of the entities placed (IdleEntities);
-    the others' are left at the origin and must not be read."""
+    the others' are left at the origin and must not be read. states: per entity placed, the
+    IdleState it was placed from."""
 
-    def __init__(self, whole):
-        unknown = pin.SE3.Identity()
-        self.geometry_placements = [g.placement if g.joint_id == 0 else unknown
-                                    for g in whole.geometries]
+    def __init__(self, whole, like: "Placements | None" = None):
+        """like: a Placements of the same System whose world-fixed items' placements to reuse."""
+        if like is None:
+            unknown = pin.SE3.Identity()
+            self.geometry_placements = [g.placement if g.joint_id == 0 else unknown
+                                        for g in whole.geometries]
+        else:
+            self.geometry_placements = list(like.geometry_placements)
+        self.states: dict = {}
 
 
 class SubSystem:
@@ -83,6 +94,13 @@ class SubSystem:
         model, whole_model = self.system.model, whole.model
         self._joints = [(model.joints[j], whole_model.joints[whole_model.getJointId(model.names[j])])
                         for j in range(1, model.njoints)]
+        # the whole's configuration entries to_sub reads (every entry of the sub-system's q)
+        self.q_index = np.array([i for _, w in self._joints for i in range(w.idx_q, w.idx_q + w.nq)],
+                                int)
+        # the movable entities whose items are obstacles here, and where they were last placed
+        self._obstacle_entities = sorted({whole.geometries[i].entity for i in self.obstacle_items
+                                          if whole.geometries[i].joint_id})
+        self._placed = None
 
     def to_sub(self, q_whole) -> np.ndarray:
         q = self.system.q_default.copy()
@@ -102,20 +120,81 @@ class SubSystem:
         return q
 
     def place_obstacles(self, placements: Placements):
-        """Put the obstacles where the idle entities are (placements of the whole's items)."""
-        if self.obstacle_items:
-            shift = pin.SE3(np.eye(3), -self.offset)
-            self.system.place_obstacles([shift * placements.geometry_placements[i]
-                                         for i in self.obstacle_items])
+        """Put the obstacles where the idle entities are (placements of the whole's items);
+        nothing to do when they stand where they stood at the last call."""
+        if not self.obstacle_items:
+            return
+        where = tuple(getattr(placements.states.get(name), "key", None)
+                      for name in self._obstacle_entities)
+        if None not in where and where == self._placed:
+            return
+        shift = pin.SE3(np.eye(3), -self.offset)
+        self.system.place_obstacles([shift * placements.geometry_placements[i]
+                                     for i in self.obstacle_items])
+        self._placed = where if None not in where else None
+
+
+class IdleState:
+    """One entity at one configuration, as IdleEntities computes it: each part on first use,
+    then kept (read-only: the arrays are not writeable, callers copy what they change)."""
+
+    def __init__(self, sub: SubSystem, key: bytes, q_whole):
+        self.sub, self.key = sub, key   # key: the entity's entries of the whole configuration
+        self.q = sub.to_sub(q_whole)
+        self.q.flags.writeable = False
+        self._gravity = self._placements = self._report = None
+        self.verdicts: dict = {}        # ActiveEntities' per-entity answers at this configuration
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """The entity's generalised gravity, on its own dofs (tangent order)."""
+        if self._gravity is None:
+            system = self.sub.system
+            self._gravity = np.array(pin.computeGeneralizedGravity(system.model, system.data,
+                                                                   self.q))
+            self._gravity.flags.writeable = False
+        return self._gravity
+
+    @property
+    def placements(self) -> list:
+        """World placements of the entity's items (the alone System's order: sub.item_of)."""
+        if self._placements is None:
+            system = self.sub.system
+            pin.forwardKinematics(system.model, system.data, self.q)
+            pin.updateGeometryPlacements(system.model, system.data, system.geometry_model,
+                                         system.geometry_data)
+            self._placements = [pin.SE3(placement) for placement in system.geometry_data.oMg]
+        return self._placements
+
+    def report(self, name, entity) -> dict:
+        """The entity as a posture result reports it (result.py's entities): a fresh dict."""
+        if self._report is None:
+            system = self.sub.system
+            model = system.model
+            q, gravity = self.q, self.gravity
+            base = entity.base
+            if entity.root_joint_id:
+                idx = model.joints[system.entities[name].root_joint_id].idx_q
+                base = pin.XYZQUATToSE3(q[idx:idx + 7])
+            joints = system.entities[name].actuated_joints
+            self._report = {
+                "kind": entity.kind, "model": entity.model_label, "base": se3_to_pose(base),
+                "joints": {short: float(q[model.joints[j].idx_q]) for short, j in joints},
+                "torques": {short: float(gravity[model.joints[j].idx_v]) for short, j in joints}}
+        report = self._report
+        return {**report, "base": {key: list(value) for key, value in report["base"].items()},
+                "joints": dict(report["joints"]), "torques": dict(report["torques"])}
 
 
 class IdleEntities:
     """What the whole System needs of entities that are no variables, each computed in a System
-    of its own: where their collision items are, their gravity torques."""
+    of its own: where their collision items are, their gravity torques. Kept per entity and
+    configuration (IdleState, MAX_IDLE_STATES of them): the same numbers as computed anew."""
 
     def __init__(self, whole):
         self.whole = whole
         self._alone: dict = {}
+        self._states: collections.OrderedDict = collections.OrderedDict()
 
     def alone(self, name) -> SubSystem:
         sub = self._alone.get(name)
@@ -124,38 +203,35 @@ class IdleEntities:
                                                 obstacles=False)
         return sub
 
+    def state(self, name, q_whole) -> IdleState:
+        """The entity at q_whole (only its own entries of q_whole count)."""
+        sub = self.alone(name)
+        key = np.ascontiguousarray(q_whole[sub.q_index]).tobytes()
+        state = self._states.get((name, key))
+        if state is None:
+            state = self._states[(name, key)] = IdleState(sub, key, q_whole)
+            while len(self._states) > MAX_IDLE_STATES:
+                self._states.popitem(last=False)
+        else:
+            self._states.move_to_end((name, key))
+        return state
+
     def place(self, placements: Placements, names, q_whole):
         """Fill in the placements of the named entities' items at q_whole."""
         for name in names:
-            sub = self.alone(name)
-            system = sub.system
-            pin.forwardKinematics(system.model, system.data, sub.to_sub(q_whole))
-            pin.updateGeometryPlacements(system.model, system.data, system.geometry_model,
-                                         system.geometry_data)
-            for index, placement in zip(sub.item_of, system.geometry_data.oMg):
-                placements.geometry_placements[index] = pin.SE3(placement)
+            state = self.state(name, q_whole)
+            for index, placement in zip(state.sub.item_of, state.placements):
+                placements.geometry_placements[index] = placement
+            placements.states[name] = state
 
     def gravity(self, name, q_whole) -> np.ndarray:
-        """The entity's generalised gravity at q_whole, on its own dofs (tangent order)."""
-        sub = self.alone(name)
-        system = sub.system
-        return pin.computeGeneralizedGravity(system.model, system.data, sub.to_sub(q_whole))
+        """The entity's generalised gravity at q_whole, on its own dofs (tangent order;
+        read-only)."""
+        return self.state(name, q_whole).gravity
 
     def report(self, name, q_whole) -> dict:
         """The entity as a posture result reports it (result.py's entities), at q_whole."""
-        sub = self.alone(name)
-        system, entity = sub.system, self.whole.entities[name]
-        model = system.model
-        q = sub.to_sub(q_whole)
-        gravity = self.gravity(name, q_whole)
-        base = entity.base
-        if entity.root_joint_id:
-            idx = model.joints[system.entities[name].root_joint_id].idx_q
-            base = pin.XYZQUATToSE3(q[idx:idx + 7])
-        joints = system.entities[name].actuated_joints
-        return {"kind": entity.kind, "model": entity.model_label, "base": se3_to_pose(base),
-                "joints": {short: float(q[model.joints[j].idx_q]) for short, j in joints},
-                "torques": {short: float(gravity[model.joints[j].idx_v]) for short, j in joints}}
+        return self.state(name, q_whole).report(name, self.whole.entities[name])
 
 
 class ActiveEntities:
@@ -172,13 +248,20 @@ class ActiveEntities:
         self._item_chains = [
             walk_to_anchor(model, g.joint_id, float(np.linalg.norm(g.placement.translation))
                            + g.radius)[0] if g.joint_id else {} for g in system.geometries]
+        self._items_of = collections.defaultdict(list)   # entity -> its items' indices
+        for index, item in enumerate(system.geometries):
+            self._items_of[item.entity].append(index)
+        self._radii = np.array([g.radius for g in system.geometries])
+        self._world = Placements(system)     # the world-fixed items' placements, copied per call
+        self._pair_groups: dict = {}         # margin -> pairs grouped by owners (_groups)
+        self._verdicts: collections.OrderedDict = collections.OrderedDict()
 
     def of(self, contacts, q, margin, also_touched=()):
         """(active entity names, Placements with every idle entity's items placed)."""
         system = self.system
         touched = {s.entity for c in contacts for s in (c.a, c.b)} | set(also_touched)
         idle = [name for name in self.movable if name not in touched]
-        placements = Placements(system)
+        placements = Placements(system, like=self._world)
         self.idle.place(placements, idle, q)
         active = touched | set(self._cannot_stay(idle, q))
         active |= self._in_reach([n for n in idle if n not in active], touched, contacts,
@@ -191,18 +274,27 @@ class ActiveEntities:
         zero (free bodies: nothing would hold them)."""
         out = []
         for name in idle:
-            entity = self.idle.alone(name).system.entities[name]
-            model = self.idle.alone(name).system.model
-            gravity = self.idle.gravity(name, q)
-            dofs = [model.joints[j].idx_v for _, j in entity.actuated_joints]
-            effort = np.asarray(model.effortLimit, float)[dofs]
-            if np.any(np.abs(gravity[dofs]) > effort):
+            state = self.idle.state(name, q)
+            verdict = state.verdicts.get("cannot_stay")
+            if verdict is None:
+                verdict = state.verdicts["cannot_stay"] = self._cannot_stay_at(name, state)
+            if verdict:
                 out.append(name)
-            elif entity.root_joint_id:
-                idx = model.joints[entity.root_joint_id].idx_v
-                if np.any(np.abs(gravity[idx:idx + 6]) > EQUILIBRIUM_TOLERANCE):
-                    out.append(name)
         return out
+
+    @staticmethod
+    def _cannot_stay_at(name, state) -> bool:
+        entity = state.sub.system.entities[name]
+        model = state.sub.system.model
+        gravity = state.gravity
+        dofs = [model.joints[j].idx_v for _, j in entity.actuated_joints]
+        effort = np.asarray(model.effortLimit, float)[dofs]
+        if np.any(np.abs(gravity[dofs]) > effort):
+            return True
+        if entity.root_joint_id:
+            idx = model.joints[entity.root_joint_id].idx_v
+            return bool(np.any(np.abs(gravity[idx:idx + 6]) > EQUILIBRIUM_TOLERANCE))
+        return False
 
     def _in_reach(self, idle, touched, contacts, placements, margin) -> set:
         """Idle entities some item of which, where it stands, a touched entity's item could
@@ -213,17 +305,26 @@ class ActiveEntities:
         if spheres is None:   # a touched free body that no contact anchors: it may go anywhere
             return set(idle)
         centres, radii = spheres
-        geometries = self.system.geometries
+        if not len(radii):
+            return set()
+        # an idle entity's answer depends on its configuration, these spheres and the margin
+        key = ("in_reach", centres.tobytes(), radii.tobytes(), margin)
         out = set()
         for name in idle:
-            items = [i for i, g in enumerate(geometries) if g.entity == name]
-            if not items or not len(radii):
+            items = self._items_of.get(name)
+            if not items:
                 continue
-            where = np.array([placements.geometry_placements[i].translation for i in items])
-            own = np.array([geometries[i].radius for i in items])
-            gaps = (np.linalg.norm(where[:, None, :] - centres[None], axis=2)
-                    - own[:, None] - radii[None])
-            if gaps.min() < margin:
+            state = placements.states[name]
+            verdict = state.verdicts.get(key)
+            if verdict is None:
+                where = np.array([placements.geometry_placements[i].translation for i in items])
+                own = self._radii[items]
+                gaps = (np.linalg.norm(where[:, None, :] - centres[None], axis=2)
+                        - own[:, None] - radii[None])
+                if len(state.verdicts) >= MAX_IDLE_VERDICTS:
+                    state.verdicts.clear()
+                verdict = state.verdicts[key] = bool(gaps.min() < margin)
+            if verdict:
                 out.add(name)
         return out
 
@@ -232,9 +333,9 @@ class ActiveEntities:
         of the posture; None when one of them is not bounded."""
         points, bounds = self._spheres
         centres, radii = [], []
-        for index, item in enumerate(self.system.geometries):
-            if item.entity not in touched:
-                continue
+        geometries = self.system.geometries
+        for index in sorted(i for name in touched for i in self._items_of.get(name, ())):
+            item = geometries[index]
             if np.isfinite(bounds[index]):
                 centres.append(points[index])
                 radii.append(bounds[index])
@@ -271,14 +372,41 @@ class ActiveEntities:
         if not idle:
             return set()
         geometries = self.system.geometries
-
-        def fixed(item):
-            return item.joint_id == 0 or item.entity in idle
-        pairs = [p for p in self.system.collision_pairs([], margin)
-                 if fixed(geometries[p[0]]) and fixed(geometries[p[1]])]
-        close = self._distances.closer_than(placements, pairs, margin)
+        close = []
+        for owners, pairs in self._groups(margin):
+            if not all(owner is None or owner in idle for owner in owners):
+                continue
+            # the group's close pairs depend on its owners' configurations alone
+            key = (owners, margin, tuple(placements.states[o].key for o in owners if o))
+            found = self._verdicts.get(key)
+            if found is None:
+                found = self._verdicts[key] = self._distances.closer_than(placements, pairs,
+                                                                          margin)
+                while len(self._verdicts) > MAX_IDLE_VERDICTS:
+                    self._verdicts.popitem(last=False)
+            else:
+                self._verdicts.move_to_end(key)
+            close += found
         return {geometries[i].entity for pair in close for i in pair
                 if geometries[i].entity in idle}
+
+    def _groups(self, margin) -> list:
+        """The System's pairs kept at this margin (collision_pairs), grouped by the entities
+        that move their two items: [(owners, pairs)], an owner None for an item fixed in the
+        world."""
+        groups = self._pair_groups.get(margin)
+        if groups is None:
+            geometries = self.system.geometries
+            by_owners: dict = {}
+            for pair in self.system.collision_pairs([], margin):
+                owners = tuple(sorted({geometries[i].entity if geometries[i].joint_id else None
+                                       for i in pair}, key=str))
+                by_owners.setdefault(owners, []).append(pair)
+            groups = list(by_owners.items())
+            if len(self._pair_groups) >= 8:   # requests with many margins: keep a few
+                self._pair_groups.clear()
+            self._pair_groups[margin] = groups
+        return groups
 
 
 class SubSystems:
