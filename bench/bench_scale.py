@@ -5,8 +5,9 @@ config/scenario_families.py's chain(K): K dual-arm platforms in a row pass the s
 candidate contacts), plan {Li} -> {Li,Rf} -> {Rf} with the final contact given. Each (family,
 size, strategy, idle-entity mode) is planned in a process of its own (no ROS: the search calls
 the posture library directly, as bench_plan_ab.py does), after a warm-up plan in another process
-that leaves the compiled models in the machine's cache, so that the timed plans have compiled
-derivatives from their first solve. The process plans twice: wall time of the first
+that leaves the compiled models in the machine's cache (each process waits for its models to be
+built or loaded before it solves), so that the timed plans have compiled derivatives from their
+first solve. The process plans twice: wall time of the first
 (`first_wall_s`: the compiled models loaded, the sub-systems built) and of the second (`wall_s`,
 what the figures below use). Per run: status, postures solved, time per solve (wall / solves;
 and the mean time of the solves that ran Ipopt, those the reach bounds did not refuse at once),
@@ -68,6 +69,9 @@ config = f"{root}/config"
 library = ModelLibrary([config], [f"{config}/scenarios"])
 scenario = getattr(scenario_families, family)(size)
 generator = PostureGenerator(System(scenario, library))
+# as a node that has served a few requests: the compiled models of the scene and of the
+# sub-systems its postures are solved in are built (or loaded from the cache) before any solve
+generator.compiled_model(wait=True)
 loaded_mb = rss_mb("VmRSS:")
 solve_s = []
 

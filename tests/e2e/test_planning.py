@@ -15,6 +15,7 @@ import threading
 import pytest
 
 from contact_planning_interfaces.srv import CancelPlan, PlanContacts, SolvePosture
+from contact_planner.core.metric import Weights
 from tests.support.ros_harness import (MODEL_DIRS,  # noqa: F401
                                        contact_planner_process, posture_generator_process, qos,
                                        ros_client, ros_log_dir, started)
@@ -147,6 +148,10 @@ def check_events(run: Run):
     assert times == sorted(times)
 
 
+# every posture after the root costs its metric plus the contact change (no scenario sets it)
+CONTACT_CHANGE = Weights().contact_change
+
+
 def check_plan_consistency(plan: dict):
     validate_json(plan, "plan")
     postures = plan["postures"]
@@ -163,7 +168,7 @@ def check_plan_consistency(plan: dict):
         else:
             assert posture["transition"] == "transit"
             assert before - after == {posture["changed_contact"]} and after < before
-        cumulative += posture["metric"]
+        cumulative += posture["metric"] + CONTACT_CHANGE
         assert posture["cumulative_cost"] == pytest.approx(cumulative, rel=1e-9, abs=1e-12)
 
 

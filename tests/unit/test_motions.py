@@ -400,11 +400,9 @@ def test_motions_can_be_switched_off():
 
 
 def test_child_requests_carry_the_parent_posture_and_the_options():
-    _, solver = make_plan({"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 4},
+    _, solver = make_plan({"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 3},
                            "motion_options": {"approach_distance": 0.03}})
-    # [0]: the root; [1]: the final posture on its own (final targets: no motion to it)
-    targets, children = solver.requests[1], solver.requests[2:]
-    assert targets["contacts"] == ["C2"] and "motion" not in targets
+    children = solver.requests[1:]
     assert children and all(r["motion"]["options"] == {"approach_distance": 0.03}
                             for r in children)
     first = children[0]["motion"]["from"]

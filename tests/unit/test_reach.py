@@ -171,10 +171,8 @@ def test_planner_event_says_why_a_child_is_out_of_reach(library):
     plan(problem, Library(), events.append)
     for event in events:
         validate_json(event, "planner_event")
-    # offered free and at C4's target (final targets): the reach bounds refuse both
     far = [e for e in events if e["kind"] == "child_solved" and e["contacts"] == ["C1", "C4"]]
-    assert [bool(e.get("at_target")) for e in far] == [False, True]
-    assert all(e["status"] == "unreachable" for e in far)
-    assert all("platform2/right_a1" in e["reason"] for e in far)
+    assert len(far) == 1 and far[0]["status"] == "unreachable"
+    assert "platform2/right_a1" in far[0]["reason"]
     assert all("reason" not in e for e in events
                if e["kind"] == "child_solved" and e["contacts"] != ["C1", "C4"])

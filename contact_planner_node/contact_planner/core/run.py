@@ -320,7 +320,9 @@ class SearchRun:
         if (self.stats["target_solves"] or not p.place_final_contacts or not movable
                 or not self.final_contacts_missed
                 or goal is None or not goal.has_position or goal.tolerance is None
-                or invalid_reason(contacts, p.contacts)):
+                or invalid_reason(contacts, p.contacts)
+                # the root was this very solve (its final contacts free) and missed the goal
+                or (contacts == p.initial_posture and not movable & p.initial_locations.keys())):
             return False
         self.check_batch(1)
         request = build_request(scenario=p.scenario, system=p.system, contacts=contacts,
