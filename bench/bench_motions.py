@@ -146,6 +146,8 @@ def main():
     parser.add_argument("--tree-b", help="another checkout, planned with motions in turns")
     parser.add_argument("--motion-options-b", help="motion_options (JSON) of variant B")
     parser.add_argument("--name", default="motions")
+    parser.add_argument("--verbose", action="store_true",
+                        help="print every motion's method, time and failed attempts")
     args = parser.parse_args()
     variants = {"with": (args.tree, True, {}), "without": (args.tree, False, {})}
     if args.tree_b or args.motion_options_b:
@@ -161,6 +163,13 @@ def main():
                 print(f"{scenario} {key:7}: {last['wall_s']:.2f} s, {last['status']}, "
                       f"{last['postures_solved']} postures, "
                       f"{last['motions_not_found']} refused for their motion")
+                if args.verbose and motions:
+                    for m in last["motions"]:
+                        print(f"    {'plan ' if m['in_plan'] else 'aside'} {m['from']} -> "
+                              f"{m['to']}: {m['status']} {m['method']} {m['compute_s']:.3f} s, "
+                              f"{m['waypoints']} waypoints")
+                        for message in m["attempts"]:
+                            print(f"        {message[:300]}")
         figures[scenario] = scenario_figures(runs, "with")
         if "with_b" in runs:
             b = figures[scenario]["b"] = scenario_figures(runs, "with_b")
