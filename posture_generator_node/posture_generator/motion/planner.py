@@ -169,11 +169,16 @@ class MotionPlanner:
                              load_at_end=held_ids + (contact.id,),
                              spacing=min(options.spacing, LIFT_SPACING), repair=True)
             q_to = self._lifted(goal.q, approach, 0.0, builder.margin)
+            # the approach's checked waypoints, made before any main segment: they do not
+            # depend on the main segment's path (which ends at q_to exactly, whatever the
+            # method), so an approach that cannot be done fails the transition at once
+            # instead of after every direct and sampled main segment
+            after = builder.build(approach, q_to, goal.q)
         main = Rules(t["kind"], held, loc, pairs=self._pairs(held_ids), load=held_ids,
                      load_at_start=None if before else tuple(start.contacts),
                      load_at_end=None if approach else tuple(goal.contacts), repair=True)
         return {"before": before, "from": q_from, "to": q_to, "main": main,
-                "approach": approach}
+                "approach": approach, "after": after if approach is not None else []}
 
     def _direct(self, builder, ends, goal):
         """The straight path, its waypoints pushed off the pairs that come closer than the
@@ -192,10 +197,7 @@ class MotionPlanner:
                 builder.screen(main, ends["from"], ends["to"])
                 points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
                                                           first=before[-1] if before else None))
-                if ends["approach"] is not None:
-                    points = self._join(points, builder.build(ends["approach"], ends["to"],
-                                                              goal.q, first=points[-1]))
-                return points
+                return self._join(points, ends["after"])
             except SegmentFailed as exc:
                 failures.append(str(exc))
                 if "time budget" in str(exc):
@@ -241,8 +243,8 @@ class MotionPlanner:
     def _join(first: list, second: list) -> list:
         """Two segments' waypoints; where they meet, the waypoint of the one that carries less
         (the end of a retreat is the start of the transit, described by the transit's rules)."""
-        if not first:
-            return second
+        if not first or not second:
+            return first or second
         return first[:-1] + second
 
     # --- sampling on the constraint manifold ----------------------------------------------------

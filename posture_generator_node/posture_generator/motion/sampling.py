@@ -218,10 +218,7 @@ class ManifoldSampler:
         for a, b in zip(configurations, configurations[1:]):
             piece = builder.build(main, a, b, first=points[-1] if points else None)
             points = planner._join(points, piece)
-        if ends["approach"] is not None:
-            points = planner._join(points, builder.build(ends["approach"], ends["to"], goal.q,
-                                                         first=points[-1]))
-        return points
+        return planner._join(points, ends["after"])
 
     def _bounds(self, coordinates, q_from, q_to):
         model = self.system.model
