@@ -21,6 +21,7 @@ from ..core import errors
 from ..core.errors import RequestError
 from .options import MotionOptions, now
 from . import profile
+from .carry import Carried
 from .path import REPAIR_CLEARANCE, WAYPOINT_SLACK, Rules, SegmentBuilder, SegmentFailed
 from .projection import Projector
 from .stability import StabilityCheck
@@ -34,6 +35,9 @@ FREE_BODY_STIFFNESS = 1e4
 # 5 cm: the chord of the arm's arc)
 LIFT_SPACING = 0.01
 LOCATION_MATCH = 1e-6   # m, rad: a contact common to both postures must be at one location
+# m along the normal: where the direct path's third variant takes the pad of the contact made
+# (broken) on its way to (from) the approach's (retreat's) start, when the straight paths fail
+VIA_DISTANCE = 0.15
 
 
 class MotionError(RequestError):
@@ -160,6 +164,11 @@ class MotionPlanner:
                             spacing=min(options.spacing, LIFT_SPACING), repair=True)
             q_from = self._lifted(start.q, retreat, 1.0, builder.margin)
             before = builder.build(retreat, start.q, q_from)
+        far = None   # the via pad pose's rules, the posture it is lifted from, its s
+        if t["broken"] is not None and 0 < d < VIA_DISTANCE:
+            far = (Rules("retreat", held, loc, contact, (0.0, VIA_DISTANCE),
+                         self._side_dofs(contact, t["held"]), retreat.pairs, held_ids),
+                   start.q, 1.0)
         q_to, approach = goal.q, None
         if t["made"] is not None and d > 0:
             contact = self.system.contacts[t["made"]]
@@ -174,36 +183,77 @@ class MotionPlanner:
             # method), so an approach that cannot be done fails the transition at once
             # instead of after every direct and sampled main segment
             after = builder.build(approach, q_to, goal.q)
+            if d < VIA_DISTANCE:
+                far = (Rules("approach", held, loc, contact, (VIA_DISTANCE, 0.0),
+                             self._side_dofs(contact, t["held"]), approach.pairs, held_ids),
+                       goal.q, 0.0)
         main = Rules(t["kind"], held, loc, pairs=self._pairs(held_ids), load=held_ids,
                      load_at_start=None if before else tuple(start.contacts),
                      load_at_end=None if approach else tuple(goal.contacts), repair=True)
         return {"before": before, "from": q_from, "to": q_to, "main": main,
-                "approach": approach, "after": after if approach is not None else []}
+                "approach": approach, "after": after if approach is not None else [],
+                "far": far}
 
     def _direct(self, builder, ends, goal):
         """The straight path, its waypoints pushed off the pairs that come closer than the
         margin (a path that grazes the floor or folds a wrist onto itself bends around it, the
-        held contacts kept): first the robots' joints on a straight line with the free bodies
-        carried; then the free bodies on the straight line between their poses with the robots
-        following (the least change of their joints)."""
+        held contacts kept), in three variants, the first that passes wins: 1, the robots'
+        joints on a straight line with the free bodies carried; 2, for a transition that makes
+        or breaks a contact, two such lines through the posture with that contact's pad
+        VIA_DISTANCE off along the normal (an arm that would sweep its pad or wrist through
+        the object on its way to the approach's start comes in from farther out, see _via);
+        3, the free bodies on the straight line between their poses with the robots following
+        (the least change of their joints). Variant 2 before 3: it passes where 3 does on the
+        scenarios at about its cost, and where 3 fails it often does so late and dearly (a
+        projection that flips a wrist, subdivided down to the smallest step)."""
         failures = []
-        for variant, (carried, stiffness) in enumerate(((True, None),
-                                                        (False, self.free_body_stiffness))):
-            profile.set_stage(f"direct {variant + 1}")
-            main = ends["main"]
+        main, before = ends["main"], ends["before"]
+
+        def straight(carried, stiffness):
             main.carried, main.stiffness = carried, stiffness
-            before = ends["before"]
-            try:
-                builder.screen(main, ends["from"], ends["to"])
-                points = self._join(before, builder.build(ends["main"], ends["from"], ends["to"],
-                                                          first=before[-1] if before else None))
-                return self._join(points, ends["after"])
-            except SegmentFailed as exc:
-                failures.append(str(exc))
-                if "time budget" in str(exc):
-                    break
-        ends["main"].carried, ends["main"].stiffness = False, None
+            builder.screen(main, ends["from"], ends["to"])
+            points = self._join(before, builder.build(main, ends["from"], ends["to"],
+                                                      first=before[-1] if before else None))
+            return self._join(points, ends["after"])
+
+        variants = [("", lambda: straight(True, None))]
+        if ends.get("far") is not None:
+            variants.append((f"via the pad {100 * VIA_DISTANCE:.0f} cm off: ",
+                             lambda: self._via(builder, ends)))
+        variants.append(("", lambda: straight(False, self.free_body_stiffness)))
+        try:
+            for number, (label, run) in enumerate(variants):
+                profile.set_stage(f"direct {number + 1}")
+                try:
+                    return run()
+                except SegmentFailed as exc:
+                    failures.append(label + str(exc))
+                    if "time budget" in str(exc):
+                        break
+        finally:
+            main.carried, main.stiffness = False, None
         raise SegmentFailed("; ".join(dict.fromkeys(failures)))
+
+    def _via(self, builder, ends):
+        """The main segment as two straight ones through the posture with the made (broken)
+        contact's pad VIA_DISTANCE off along the normal, lifted from the goal (start) by the
+        pad's side alone where it can: the pad reaches the approach's start (leaves the
+        retreat's end) along the normal. The robots' joints on straight lines with the free
+        bodies carried (or, where the held contacts close a chain, the free bodies stiff);
+        each segment screened before it is built, so that a via path that also goes through
+        something costs a few projections."""
+        main, before = ends["main"], ends["before"]
+        far, base, s = ends["far"]
+        q_via = self._lifted(base, far, s, builder.margin)
+        chained = Carried(self.system, main.held, main.locations, ends["from"], q_via).chain
+        main.carried, main.stiffness = (True, None) if chained is not None else \
+            (False, self.free_body_stiffness)
+        builder.screen(main, ends["from"], q_via)
+        builder.screen(main, q_via, ends["to"])
+        points = self._join(before, builder.build(main, ends["from"], q_via,
+                                                  first=before[-1] if before else None))
+        points = self._join(points, builder.build(main, q_via, ends["to"], first=points[-1]))
+        return self._join(points, ends["after"])
 
     def _lifted(self, q, rules, s, margin):
         """The configuration at fraction s of a lift segment, from q and clear of collisions:
