@@ -29,7 +29,8 @@ from .path import WAYPOINT_SLACK, Rules, SegmentFailed
 
 POSITION_ROOM = 0.6     # m: the free bodies' box reaches this far beyond both of their positions
 PROJECTION_TOLERANCE = 1e-6
-CHECK_RESOLUTION = 0.004
+CHECK_RESOLUTION = 0.008   # of the space's extent (0.004 found the same paths on S1 and S2 with
+                           # 1.6 times the validity calls: the rebuild checks the gaps anyway)
 CLEARANCE = 0.003       # m beyond the margin that OMPL's states keep (validity below)
 ATTEMPTS = 3            # searches per motion, while its budget lasts
 SEARCH_SHARE = 0.7      # of an attempt's share of the budget: the search (the rest: the rebuild)
