@@ -53,7 +53,8 @@ class Rules:
     load_at_end: tuple | None = None    # ... at s = 1 (None: as load)
     stiffness: np.ndarray | None = None  # per tangent dof, the projection's weight (projection.py)
     carried: bool = False              # interpolate the robots' joints, free bodies carried (carry.py)
-    spacing: float | None = None       # waypoint spacing (m) if not the options' (lift segments)
+    spacing: float | None = None       # waypoint spacing (m) of the lifted pad's items, if not
+                                       # the options' (lift segments; other items: the options')
     repair: bool = False               # push pairs closer than the margin plus REPAIR_CLEARANCE away
     _held: HeldContacts | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -166,13 +167,13 @@ class SegmentBuilder:
         return point
 
     def densify(self, rules: Rules, points: list) -> list:
-        """Waypoints until no collision item moves more than `spacing` between two (measured:
+        """Waypoints until no collision item moves more than its spacing between two (measured:
         its centre's displacement plus its turn times its bounding radius), checked in order
         as they come (the waypoint, then the gap before it), so that a path that fails does so
         at its first bad waypoint rather than after all of them are made. With `rules.repair`,
         a gap that cannot be proven clear gets a waypoint in its middle (pushed off the pairs
         too close) rather than failing the segment."""
-        spacing = rules.spacing or self.options.spacing
+        scale = self._spacing_scale(rules)
         self.check_waypoint(rules, points[0])
         out = [points[0]]
         stack = list(reversed(points[1:]))
@@ -181,8 +182,8 @@ class SegmentBuilder:
             prev = out[-1]
             splittable = nxt.s - prev.s > MIN_STEP
             with profile.part("spacing"):
-                moved = self.sweep.measured_motion(prev.frames, nxt.frames)
-            if moved > spacing and splittable:
+                moved = self.sweep.measured_motion(prev.frames, nxt.frames, scale)
+            if moved > 1.0 and splittable:
                 self._check_time()
                 stack.append(self.waypoint(rules, prev, nxt))
                 continue
@@ -206,6 +207,23 @@ class SegmentBuilder:
             stack.pop()
             out.append(nxt)
         return out
+
+    def _spacing_scale(self, rules: Rules) -> np.ndarray:
+        """Per collision item, 1 / the most it may move between two waypoints: the options'
+        spacing, and a lift segment's own (finer) spacing for the items on the two bodies of
+        the lifted contact (the pad's chord along the normal is what it bounds; the arm's
+        other links, which the lift's projection may swing by some centimetres, are spaced
+        as in any segment: the gaps' certificate and the drift check midway hold for them
+        whatever the spacing)."""
+        scale = np.full(len(self.system.geometries), 1.0 / self.options.spacing)
+        if rules.spacing and rules.spacing < self.options.spacing:
+            if rules.lifted is None:
+                scale[:] = 1.0 / rules.spacing
+            else:
+                joints = self.sweep.item_joints
+                on_pad = (joints == rules.lifted.a.joint_id) | (joints == rules.lifted.b.joint_id)
+                scale[on_pad] = 1.0 / rules.spacing
+        return scale
 
     def build(self, rules: Rules, q_from, q_to, first: Waypoint | None = None) -> list:
         """The checked waypoints of a segment, its first (and last) end included."""

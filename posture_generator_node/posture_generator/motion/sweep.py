@@ -28,6 +28,7 @@ class SweptCollisions:
         self.system = system
         self.distances = PairDistances(system)
         self.radii = np.array([g.radius for g in system.geometries])
+        self.item_joints = np.array([g.joint_id for g in system.geometries], int)
         self.reach, roots = self._reach_bounds()
         self._indices = {}
         self.free_q = [system.model.joints[e.root_joint_id].idx_q
@@ -123,16 +124,17 @@ class SweptCollisions:
         apart has no side to prefer."""
         return np.flatnonzero(lower < -self.pair_set(pairs).depth)
 
-    def measured_motion(self, frames_a, frames_b) -> float:
+    def measured_motion(self, frames_a, frames_b, scale=None) -> float:
         """Largest displacement of a collision item between two configurations: its centre's
         plus its turn times its bounding radius (a measure for spacing waypoints, not a bound
-        along the path)."""
+        along the path); with `scale` (per item), the largest displacement times its scale."""
         if not len(self.radii):
             return 0.0
         centres_a, centres_b = frames_a.centres, frames_b.centres
         cos = (np.einsum("nij,nij->n", frames_a.rotations, frames_b.rotations) - 1.0) / 2.0
         angles = np.arccos(np.clip(cos, -1.0, 1.0))
-        return float(np.max(np.linalg.norm(centres_b - centres_a, axis=1) + angles * self.radii))
+        moved = np.linalg.norm(centres_b - centres_a, axis=1) + angles * self.radii
+        return float(np.max(moved if scale is None else moved * scale))
 
     def lower_bounds(self, frames, pairs, reach: float, with_exact: bool = False):
         """Per pair (in order), a lower bound of its signed distance: coal's distance for the
