@@ -374,6 +374,46 @@ def test_an_approach_that_folds_the_wrist_onto_itself_uses_the_arms_redundancy()
     assert not verify_motion(motion, data["parent"], data["child"], scenario, [CONFIG])
 
 
+def _motion_between(data_file, name, options):
+    from posture_generator.motion import MotionPlanner, PostureState
+    data = json.loads((DATA / data_file).read_text())
+    scenario = scenario_of(name)
+    system = _system(scenario)
+    start = PostureState.from_result(system, data["parent"])
+    goal = PostureState.from_result(system, data["child"])
+    motion = MotionPlanner(system).plan(start, goal, options,
+                                        margin=data["child"]["collision"]["margin"])
+    return motion, data, scenario
+
+
+def test_an_approach_that_cannot_be_done_refuses_the_transition_before_any_main_segment():
+    """S1's first {C1} -> {C1,C2} child (tests/unit/data): the C2 pad's approach cannot be
+    followed whatever path the main segment takes (it ends at the approach's start exactly), so
+    the transition is refused once the approach fails, before the direct variants and OMPL's
+    three searches (which took a second at c4526eb to fail at the same approach)."""
+    from posture_generator.motion import MotionOptions
+    motion, _, _ = _motion_between("s1_approach_out_of_reach.json", "seed_s1_one_platform",
+                                   MotionOptions())
+    assert motion["status"] == "not_found"
+    assert [a["method"] for a in motion["attempts"]] == ["direct"]
+    assert motion["attempts"][0]["message"].startswith("approach:")
+    assert not any(stage.startswith(("direct", "sampling")) for stage in motion["profile"]["stages"])
+
+
+def test_a_transfer_whose_straight_paths_hit_the_object_comes_in_from_farther_out():
+    """S3's {C1} -> {C1,C4} (tests/unit/data): both straight paths bring platform2's right pad
+    within the margin of the stick on the way to the approach's start; through the posture
+    with the pad 15 cm off along the normal, the direct path does it (OMPL did at c4526eb), and
+    the verifier accepts the motion."""
+    from posture_generator.motion import MotionOptions
+    motion, data, scenario = _motion_between("s3_handover_via_the_far_pad.json",
+                                             "seed_s3_swapped", MotionOptions(sampling=False))
+    assert motion["status"] == "found" and motion["method"] == "direct", motion["attempts"]
+    assert "direct 2" in motion["profile"]["stages"] and \
+        "direct 3" not in motion["profile"]["stages"]
+    assert not verify_motion(motion, data["parent"], data["child"], scenario, [CONFIG])
+
+
 def test_without_sampling_a_transition_the_direct_path_cannot_do_is_refused():
     """With the direct path alone, a transition it cannot do (S3's hand-over: the straight
     path takes the stick through the floor, deeper than a push off the floor can mend) makes
