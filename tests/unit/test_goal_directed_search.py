@@ -77,7 +77,8 @@ def test_without_contact_change_the_search_is_uniform_cost():
     best = optimal_costs(contacts, table, ["I"], 0.0)
     expanded = [P(e["contacts"]) for e in events if e["kind"] == "node_expanded"]
     # every posture cheaper than the plan is expanded before the goal
-    assert set(expanded) >= {p for p, g in best.items() if g < out["postures"][-1]["cumulative_cost"]}
+    plan_cost = out["postures"][-1]["cumulative_cost"]
+    assert set(expanded) >= {p for p, g in best.items() if g < plan_cost}
 
 
 # ---------------------------------------------------------------------------- greedy's pull

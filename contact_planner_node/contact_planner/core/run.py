@@ -7,16 +7,17 @@ Final targets. A kept contact stays where it was made (the memory constraint), s
 the final posture made early, wherever that posture's own objective put it, may be in a place
 from which the final posture cannot bring the object to its goal (a stick handed over near its
 end, then held at arm's length). So, when a search would end no_plan after it reached the final
-contacts out of the goal's tolerance, the run solves the final posture once on its own (warm-started from the root, the
-kept contacts where the root has them): if that posture reaches the goal, its locations of the
-final contacts are their *targets*, and the search runs once more from the root (search.py).
-There, every transfer that makes a final contact is offered twice: with the contact free (the
-thesis's child) and with the contact at its target. Plans that the thesis's children already
-reach pay nothing for this. A node's identity is its contact set plus the final
-contacts it holds at their targets (within PLACED_TOLERANCE), so the search can come back to a
-contact set with a final contact moved onto its target: a re-grasp is a transit that releases it
-followed by the transfer that makes it at its target, while other contacts hold the object. The
-identities stay finite (at most 2^|final| per contact set), so both strategies still end.
+contacts with the object out of the goal's tolerance, the run solves the final posture once on
+its own (warm-started from the root, the kept contacts where the root has them): if that
+posture reaches the goal, its locations of the final contacts are their *targets*, and the
+search runs once more from the root (search.py). There, every transfer that makes a final
+contact is offered twice: with the contact free (the thesis's child) and with the contact at its
+target. Plans that the thesis's children already reach pay nothing for this. A node's identity
+is its contact set plus the final contacts it holds at their targets (within PLACED_TOLERANCE),
+so the search can come back to a contact set with a final contact moved onto its target: a
+re-grasp is a transit that releases it followed by the transfer that makes it at its target,
+while other contacts hold the object. The identities stay finite (at most 2^|final| per contact
+set), so both strategies still end.
 """
 
 from __future__ import annotations
