@@ -74,6 +74,7 @@ generator = PostureGenerator(System(scenario, library))
 generator.compiled_model(wait=True)
 loaded_mb = rss_mb("VmRSS:")
 solve_s = []
+iterations = []   # Ipopt iterations of each solve that ran it (both phases, every start)
 
 
 class Library:
@@ -81,6 +82,7 @@ class Library:
         results = [generator.solve(request) for request in requests]
         # (seconds, Ipopt ran): a child the reach bounds refuse costs no Ipopt run
         solve_s.extend((r["solver"]["time_s"], r["status"] != "unreachable") for r in results)
+        iterations.extend(r["solver"]["iterations"] for r in results if r["status"] != "unreachable")
         return results
 
 
@@ -91,6 +93,7 @@ problem = service.prepare(json.dumps(merged({
 walls = []
 for _ in range(2):   # the first plan loads the compiled models and builds the sub-systems
     solve_s.clear()
+    iterations.clear()
     started = time.perf_counter()
     result = plan(problem, Library())
     walls.append(time.perf_counter() - started)
@@ -104,6 +107,10 @@ print(json.dumps({
     "cumulative_cost": postures[-1]["cumulative_cost"] if postures else None,
     "solve_s_total": sum(t for t, _ in solve_s), "ipopt_solves": sum(r for _, r in solve_s),
     "ipopt_solve_s_mean": (sum(t for t, r in solve_s if r) / max(sum(r for _, r in solve_s), 1)),
+    # the Ipopt time split into how many iterations and how long each takes: the NLP's size
+    # shows in the second, the problem's difficulty (a far goal) in the first
+    "ipopt_iterations_mean": sum(iterations) / max(len(iterations), 1),
+    "ms_per_iteration": (1e3 * sum(t for t, r in solve_s if r) / max(sum(iterations), 1)),
     "nlp_variables_max": max((p["result"]["solver"].get("nlp_variables", 0) for p in postures),
                              default=0),
     "collision_pairs": len(generator.system.collision_pairs([])),
@@ -115,8 +122,8 @@ print(json.dumps({
 # Per family: the size's name in the rows and the fits' abscissa (K platforms, 2M candidates).
 SIZE_KEY = {"chain": "k", "pads": "m"}
 ABSCISSA = {"chain": "k", "pads": "candidates"}
-FITTED = ("wall_s", "postures_solved", "time_per_solve_s", "ipopt_solve_s_mean", "peak_rss_mb",
-          "collision_pairs")
+FITTED = ("wall_s", "postures_solved", "time_per_solve_s", "ipopt_solve_s_mean",
+          "ipopt_iterations_mean", "ms_per_iteration", "peak_rss_mb", "collision_pairs")
 
 
 def run(family: str, size: int, strategy: str, mode: str, request: dict) -> dict:
@@ -139,7 +146,8 @@ def describe(row: dict) -> str:
     return (f"{name}: {row['status']}, {row['wall_s']:.2f} s (first plan "
             f"{row['first_wall_s']:.2f} s), {row['postures_solved']} solves, "
             f"{row['time_per_solve_s']:.3f} s/solve ({row['ipopt_solves']} with Ipopt, "
-            f"{row['ipopt_solve_s_mean']:.3f} s each), cost {row['cumulative_cost']}, "
+            f"{row['ipopt_solve_s_mean']:.3f} s each, {row['ipopt_iterations_mean']:.0f} "
+            f"iterations of {row['ms_per_iteration']:.2f} ms), cost {row['cumulative_cost']}, "
             f"{row['plan_length']} postures, {row['collision_pairs']} pairs, "
             f"peak {row['peak_rss_mb']:.0f} MB")
 
@@ -165,7 +173,8 @@ def fits(rows, family, strategies, modes) -> dict:
             fit = {key: growth(chosen, key, ABSCISSA[family]) for key in FITTED}
             if len(chosen) >= 2:
                 first, last = min(chosen, key=lambda r: r["size"]), max(chosen, key=lambda r: r["size"])
-                for key in ("time_per_solve_s", "ipopt_solve_s_mean"):
+                for key in ("time_per_solve_s", "ipopt_solve_s_mean", "ipopt_iterations_mean",
+                            "ms_per_iteration"):
                     fit[f"{key}_ratio_last_first"] = last[key] / first[key]
             out[f"{strategy}/{mode}"] = fit
     return out
