@@ -192,7 +192,9 @@ class PostureGenerator:
         """The reach bounds' unreachable verdict, described at the starting point (Ipopt not run)."""
         q, x, active = self._starting_point(q_ref, problem)
         outcome = _Phase()
-        outcome.nlp = self._nlp(problem, q, weights, active)
+        # evaluated once, in Python: the compiled model's sparsity structures cost more than
+        # that evaluation (19 -> 11 ms a verdict in chain(8)'s scene, 91 verdicts a plan)
+        outcome.nlp = self._nlp(problem, q, weights, active, compiled=False)
         outcome.x, outcome.active, outcome.status = x, active, verdict.UNREACHABLE
         outcome.info = {"status": -199, "status_msg": b"not run: the contacts are out of reach"}
         outcome.violation = outcome.nlp.max_violation(x)
@@ -207,9 +209,9 @@ class PostureGenerator:
         return (q, self._initial_point(kin, problem.contacts, problem.fixed),
                 self._strategy.near_pairs(kin, problem.candidates, problem.margin))
 
-    def _nlp(self, problem, q_ref, weights, active):
+    def _nlp(self, problem, q_ref, weights, active, compiled=True):
         return PostureNLP(self.system, problem.contacts, q_ref, problem.fixed, problem.goal, weights,
-                          active, problem.margin, compiled=self._compiled)
+                          active, problem.margin, compiled=self._compiled if compiled else None)
 
     # --- request parts -------------------------------------------------------------------------
     def _fixed_locations(self, fixed, contact_ids):
