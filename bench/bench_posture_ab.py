@@ -35,6 +35,7 @@ def solve_all(tree: Path, key: str, site: Path | None = None) -> list:
     paths = ([site] if site else []) + [tree / "posture_generator_node",
                                          tree / "contact_planner_node", tree]
     env["PYTHONPATH"] = os.pathsep.join([str(p) for p in paths] + [env.get("PYTHONPATH", "")])
+    env["BENCH_PACKAGES_FROM"] = str(tree)   # bench/common.py: the tree's packages, not ours
     name = f"posture_ab_{key}_run"
     subprocess.run([sys.executable, str(BENCH / "bench_posture.py"), "--hessian", "default",
                     "--name", name], check=True, cwd=tree, env=env, stdout=subprocess.DEVNULL)
@@ -77,10 +78,20 @@ def main():
         "objective_b_worse_1_5x": sum(r > 1.5 for r in objective_ratios),
         "objective_b_better_1_5x": sum(r < 1 / 1.5 for r in objective_ratios),
         "iterations_b_over_a": figures["b"]["iterations_sum"] / figures["a"]["iterations_sum"],
+        # the problems behind those two counts, to look at (objectives, iterations, verified)
+        "objective_moved_1_5x": [_moved(a, b) for a, b in zip(runs["a"][0], runs["b"][0])
+                                 if not 1 / 1.5 <= b["objective"] / a["objective"] <= 1.5],
     }
     write(args.name, {"command": " ".join(["python bench/bench_posture_ab.py"] + sys.argv[1:]),
                       "figures": figures, "comparison": comparison})
     print(json.dumps(comparison, indent=1))
+
+
+def _moved(a, b) -> dict:
+    """One problem's record in both checkouts, side by side."""
+    return {"scenario": a["scenario"], "contacts": a["contacts"], "start": a.get("start"),
+            **{f"{key}_{side}": r.get(key) for key in ("objective", "iterations", "verified")
+               for side, r in (("a", a), ("b", b))}}
 
 
 def _problem_times(runs):

@@ -11,9 +11,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 RESULTS = ROOT / "bench" / "results"
+# The packages a benchmark measures: this checkout's, or the checkout BENCH_PACKAGES_FROM names
+# (bench_posture_ab's other tree), first on the path whatever else is there: with the check-out's
+# packages only appended when absent, a tree whose packages env.sh did not put on the path won
+# over the tree on PYTHONPATH, and an A/B run from that tree measured it twice.
+PACKAGES = Path(os.environ.get("BENCH_PACKAGES_FROM") or ROOT)
 for package in ("posture_generator_node", "contact_planner_node"):
-    if str(ROOT / package) not in sys.path:
-        sys.path.insert(0, str(ROOT / package))
+    path = str(PACKAGES / package)
+    if path in sys.path:
+        sys.path.remove(path)
+    sys.path.insert(0, path)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
