@@ -8,10 +8,10 @@ own, parsed here), and splits the wall time of all Ipopt runs into
   - linear solver: Ipopt's PDSystemSolverTotal (the KKT factorisations and solves, MUMPS, and
     Ipopt's assembly of the augmented system);
   - rest of Ipopt: everything else inside the runs (line search, barrier updates, cyipopt).
-Figures are per iteration. Run with a checkout's packages first on PYTHONPATH to measure that
-checkout (bench_posture_ab.py's way), e.g. the base's, with the Ipopt build it was measured on:
+Figures are per iteration. BENCH_PACKAGES_FROM names another checkout to measure (bench/common.py,
+bench_posture_ab.py's way), e.g. the base's, and PYTHONPATH the Ipopt build it was measured on:
 
-    PYTHONPATH=<site>:<base>/posture_generator_node python bench/bench_iteration_split.py --name split_base
+    BENCH_PACKAGES_FROM=<base> PYTHONPATH=<site> python bench/bench_iteration_split.py --name split_base
     python bench/bench_iteration_split.py --name split_after
 
 Writes bench/results/iteration_split.json (or <name>.json).
