@@ -1,9 +1,10 @@
 """Motions: time per transition (direct against sampling), the fraction found directly, where
 the motions' time goes, and what motions add to a plan's time.
 
-Each scenario is planned (greedy, library calls: the planner core over the posture service
-core, as the node runs them, no ROS) with motions and without, in turns (A, B, A, B ...: this
-VM's speed drifts, bench/common.py), in fresh processes (OMPL's seed is fixed per process).
+Each scenario is planned (greedy, or --strategy optimal; library calls: the planner core over
+the posture service core, as the node runs them, no ROS) with motions and without, in turns
+(A, B, A, B ...: this VM's speed drifts, bench/common.py), in fresh processes (OMPL's seed is
+fixed per process).
 For every motion of the plans with motions (the plan's transitions, and the children the
 search solved but did not keep): its method, the time to compute it, its duration and
 waypoints, and its profile (the motion JSON's `profile`: seconds per stage -- each direct
@@ -12,7 +13,7 @@ near pairs, force checks, collision checks at and between waypoints, OMPL's work
 force LPs solved). Goal (issue 16): motions add at most 50 % to a plan's time; 100 % of the
 thesis scenarios' transitions are found.
 
-    python bench/bench_motions.py [--scenarios s1,s2,...] [--runs 3]
+    python bench/bench_motions.py [--scenarios s1,s2,...] [--runs 3] [--strategy greedy]
         [--tree DIR]                       # the checkout to measure (default: this one)
         [--tree-b DIR] [--motion-options-b JSON] [--name motions_ab]
 
@@ -36,7 +37,7 @@ SCENARIOS = ["seed_s1_one_platform", "seed_s2_two_platforms", "seed_s3_swapped",
 
 CHILD = r"""
 import json, sys, time
-root, config, scenario, motions, motion_options = sys.argv[1:6]
+root, config, scenario, motions, motion_options, strategy = sys.argv[1:7]
 for package in ("posture_generator_node", "contact_planner_node"):
     sys.path.insert(0, f"{root}/{package}")
 from posture_generator.service_core import PostureService
@@ -57,7 +58,7 @@ class Solver:
         return out
 
 planning = PlanningService([config], [f"{config}/scenarios"])
-request = {"scenario": scenario, "strategy": "greedy", "motions": motions == "1"}
+request = {"scenario": scenario, "strategy": strategy, "motions": motions == "1"}
 if json.loads(motion_options):
     request["motion_options"] = json.loads(motion_options)
 problem = planning.prepare(json.dumps(request))
@@ -68,7 +69,8 @@ kept = {id(p["result"]) for p in result["postures"]}
 motions = []
 posture_s = 0.0
 for request, answer in solved:
-    posture_s += answer.get("solver", {}).get("time_s", 0.0)
+    if not request["request_id"].endswith("/motion"):  # (lazy motions: a solved posture again)
+        posture_s += answer.get("solver", {}).get("time_s", 0.0)
     m = answer.get("motion")
     if m is None:
         continue
@@ -87,9 +89,10 @@ print(json.dumps({"wall_s": wall, "status": result["status"], "posture_solve_s":
 """
 
 
-def plan_once(tree: str, scenario: str, motions: bool, motion_options: dict) -> dict:
+def plan_once(tree: str, scenario: str, motions: bool, motion_options: dict,
+              strategy: str = "greedy") -> dict:
     out = subprocess.run([sys.executable, "-c", CHILD, tree, str(CONFIG), scenario,
-                          "1" if motions else "0", json.dumps(motion_options)],
+                          "1" if motions else "0", json.dumps(motion_options), strategy],
                          capture_output=True, text=True, check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -145,6 +148,7 @@ def main():
     parser.add_argument("--tree", default=str(ROOT), help="checkout to measure")
     parser.add_argument("--tree-b", help="another checkout, planned with motions in turns")
     parser.add_argument("--motion-options-b", help="motion_options (JSON) of variant B")
+    parser.add_argument("--strategy", default="greedy", choices=("greedy", "optimal"))
     parser.add_argument("--name", default="motions")
     parser.add_argument("--verbose", action="store_true",
                         help="print every motion's method, time and failed attempts")
@@ -158,7 +162,7 @@ def main():
         runs = {key: [] for key in variants}
         for _ in range(args.runs):
             for key, (tree, motions, options) in variants.items():
-                runs[key].append(plan_once(tree, scenario, motions, options))
+                runs[key].append(plan_once(tree, scenario, motions, options, args.strategy))
                 last = runs[key][-1]
                 print(f"{scenario} {key:7}: {last['wall_s']:.2f} s, {last['status']}, "
                       f"{last['postures_solved']} postures, "

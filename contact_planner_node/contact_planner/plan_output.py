@@ -217,7 +217,7 @@ class PlanSession:
     def _event(self, item):
         kind, text = item
         self._send("events", _string(text))
-        if kind in ("child_solved", "node_expanded", "finished"):
+        if kind in ("child_solved", "motion_planned", "node_expanded", "finished"):
             self._flush()  # one chunk per search step: a crash loses at most one step
 
     def _results(self, results):

@@ -9,7 +9,10 @@ Dispatch: the requests of one batch (the children of one expansion) are spread o
 services and run concurrently: each service gets at most ``max_in_flight_per_service`` requests
 at a time, counted over every plan the node runs (a posture generator solves one request at a
 time; queueing more at one service would only make the call timeouts meaningless), the least
-loaded service first, ties to the one used longest ago.
+loaded service first, ties to the one used longest ago. A lazy motion's request (the child's
+request again, run.py's SearchRun.enter) goes to the service that solved the child when that one
+is usable and has room: its result cache answers with the posture, so only the motion is
+computed (elsewhere, the posture is solved again first).
 
 Health: every generator answers ``<service>/health`` (GeneratorHealth) from its executor while
 its solver thread works, listing the request it solves and those waiting. A generator is
@@ -64,14 +67,14 @@ import itertools
 import json
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 
 from contact_planning_interfaces.srv import GeneratorHealth, SolvePosture
 from posture_generator.posture_generator_node import service_qos
 from posture_generator.service_core import BUSY, DEFAULT_SERVICE_QUEUE_DEPTH
 
-from .core.solver_interface import Cancelled, SolverUnavailable
+from .core.solver_interface import Cancelled, SolverUnavailable, repeated_request_id
 
 SOLVE_POSTURE_TYPE = "contact_planning_interfaces/srv/SolvePosture"
 _POLL_S = 0.05
@@ -80,6 +83,7 @@ _BUSY_BACKOFF_S = (0.25, 4.0)  # first and longest back-off after a BUSY answer
 _LOST_GRACE_S = 0.5  # a health answer counts against a call only if asked this long after it
 _MAX_LOSSES = 3  # a service that lost this many requests of a batch is left out of it
 MAX_FAULTS = 100  # faults noted per plan
+_SOLVED_AT_KEPT = 4096  # request ids remembered with the service that answered them
 
 
 def health_service_name(service: str) -> str:
@@ -173,6 +177,7 @@ class ServicePostureSolver:
         self._turn = itertools.count()
         self._last_used: dict = {}
         self._names = (-1e9, [])  # (when, names) of the last graph lookup
+        self._solved_at: OrderedDict = OrderedDict()  # request_id -> service that answered it
         self._lock = threading.RLock()
         self.calls = 0
         self.failures = 0
@@ -294,7 +299,7 @@ class ServicePostureSolver:
                 else:
                     unusable_since = None
                 while pending:
-                    service = self._pick(usable, now)
+                    service = self._pick(usable, now, self._where_solved(ids[pending[0]]))
                     if service is None:
                         break
                     index = pending.popleft()
@@ -324,6 +329,7 @@ class ServicePostureSolver:
                             continue
                         self._not_busy(service)
                         results[index] = _result_of(requests[index], response)
+                        self._remember(ids[index], service)
                     elif now > call.deadline:
                         del in_flight[index]
                         self._drop(call)
@@ -367,17 +373,31 @@ class ServicePostureSolver:
                 self._clear_suspect(service, "its quarantine ended")
             return not generator.suspect and generator.busy_until <= now
 
-    def _pick(self, usable, now):
-        """The least loaded usable service with room, ties to the one used longest ago."""
+    def _pick(self, usable, now, preferred=None):
+        """``preferred`` if it is usable and has room, else the least loaded usable service
+        with room, ties to the one used longest ago."""
         with self._lock:
             candidates = [s for s in usable if self._load.get(s, 0) < self.max_in_flight]
             if not candidates:
                 return None
-            service = min(candidates, key=lambda s: (self._load.get(s, 0),
-                                                     self._last_used.get(s, -1)))
+            service = preferred if preferred in candidates else min(
+                candidates, key=lambda s: (self._load.get(s, 0), self._last_used.get(s, -1)))
             self._load[service] = self._load.get(service, 0) + 1
             self._last_used[service] = next(self._turn)
             return service
+
+    def _where_solved(self, request_id):
+        """For a lazy motion's request, the service that solved the child it repeats (its
+        result cache has the posture: no second solve), if known."""
+        repeated = repeated_request_id(request_id)
+        with self._lock:
+            return None if repeated is None else self._solved_at.get(repeated)
+
+    def _remember(self, request_id, service):
+        with self._lock:
+            self._solved_at[request_id] = service
+            while len(self._solved_at) > _SOLVED_AT_KEPT:
+                self._solved_at.popitem(last=False)
 
     def _unavailable(self, names, ready, excluded) -> str:
         """Why no posture service can take a request: each service named, with its reason."""

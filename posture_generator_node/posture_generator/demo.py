@@ -103,6 +103,10 @@ def fmt_event(event) -> str | None:
             if event.get("message") or event.get("reason") else ""
         return (f"{t}   {status:<11} {fmt_posture(event['contacts']):<10}{change}{metric} "
                 f"({event['solve_time_s']:.2f} s){reason}")
+    if kind == "motion_planned":
+        reason = f" {event['reason']}" if event.get("reason") else ""
+        return (f"{t}   motion {event['status']:<9} {fmt_posture(event['parent'])} -> "
+                f"{fmt_posture(event['contacts'])} ({event['compute_time_s']:.2f} s){reason}")
     if kind == "node_expanded":
         return (f"{t} expand {fmt_posture(event['contacts'])} (depth {event['depth']}, "
                 f"cost so far {event['cumulative_cost']:.4g}, {event['n_children']} children)")

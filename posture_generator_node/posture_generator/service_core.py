@@ -53,6 +53,11 @@ from .motion import MotionOptions, MotionPlanner, PostureState
 
 DEFAULT_MAX_REQUEST_BYTES = 1_000_000
 DEFAULT_CACHE_SIZE = 8
+# Posture results kept per request (its text without request_id and motion): the planner asks
+# for a child's motion only when it enters the child (lazy motions, contact_planner run.py), by
+# sending the child's request again with its `motion`; the posture is then this one, not solved
+# twice. A batch of a large scene has tens of children; 256 results are a few MB.
+RESULT_CACHE_SIZE = 256
 DEFAULT_MAX_SOLVE_TIME_S = 60.0
 DEFAULT_MAX_QUEUED_REQUESTS = 4
 DEFAULT_SERVICE_QUEUE_DEPTH = 100
@@ -268,6 +273,7 @@ class PostureService:
         self._generators: collections.OrderedDict = collections.OrderedDict()
         # one MotionPlanner per cached System (kept while its System is)
         self._motion_planners: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._results: collections.OrderedDict = collections.OrderedDict()  # digest -> JSON
         self._lock = threading.Lock()
         self.stats = collections.Counter()
 
@@ -282,7 +288,7 @@ class PostureService:
                 check_values(request)
                 generator = self._generator_for(request)
                 clamped = self._clamp_time_limit(request)
-                result = generator.solve(request)
+                result = self._solve(generator, request)
                 if "motion" in request and result.get("status") == "solved":
                     result["motion"] = self._motion(generator.system, request, result)
                 text = self._dump_result(result)
@@ -331,6 +337,27 @@ class PostureService:
                 return (False, errors.INTERNAL_ERROR,
                         _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
             return True, "", f"motion {motion['status']}: {motion['message']}", text
+
+    def _solve(self, generator, request) -> dict:
+        """The posture of the request: solved, or the result of the same request solved before
+        (RESULT_CACHE_SIZE; a solve is a function of its request, seeds included). Only solved
+        postures are kept: a request refused for want of time gets its own attempt again."""
+        posture = {k: v for k, v in request.items() if k not in ("request_id", "motion")}
+        digest = hashlib.sha256(canonical_json(posture).encode()).hexdigest()
+        text = self._results.get(digest)
+        if text is not None:
+            self._results.move_to_end(digest)
+            self.stats["result_cache_hits"] += 1
+            result = json.loads(text)
+            result["request_id"] = str(request.get("request_id", ""))
+            return result
+        result = generator.solve(request)
+        if result.get("status") != "solved":
+            return result
+        self._results[digest] = self._dump_result(result)
+        while len(self._results) > RESULT_CACHE_SIZE:
+            self._results.popitem(last=False)
+        return result
 
     def _motion_planner(self, system) -> MotionPlanner:
         planner = self._motion_planners.get(system)

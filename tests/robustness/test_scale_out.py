@@ -5,6 +5,7 @@ again while each batch runs). Leaving generators are covered by test_faults.py.
 from __future__ import annotations
 
 import signal
+import time
 
 from tests.robustness.helpers import PlanCall
 from tests.support.ros_harness import SOLVE_POSTURE_TYPE, qos
@@ -47,8 +48,9 @@ def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_di
         first.signal_group(signal.SIGCONT)
         response, plan_dict = call.wait()
         assert response.success and plan_dict["status"] == "goal_reached", response.message
-        solved_late = [m for m in late.snapshot()
-                       if str(m.get("request_id", "")).startswith(rid + "/")]
+        solved_late = [m for m in late.snapshot()   # postures, not lazy motions' requests
+                       if str(m.get("request_id", "")).startswith(rid + "/")
+                       and not str(m["request_id"]).endswith("/motion")]
         solved = plan_dict["statistics"]["postures_solved"]
         assert 0 < len(solved_late) < solved  # the first generator solved the others
     finally:
@@ -56,3 +58,49 @@ def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_di
         joined.stop()
         ros_client.unsubscribe(late)
         ros_client.unsubscribe(events)
+
+
+def test_a_childs_motion_is_asked_of_the_generator_that_solved_the_child(ros_client, nodes):
+    """Lazy motions over two generators: the planner asks for an entered child's motion with the
+    child's request again (request_id + "/motion"), and sends it to the generator that solved
+    the child (whose result cache has the posture), not to the less loaded one; the plan's
+    every transition has its motion."""
+    names = ("posture_generator_lazy1", "posture_generator_lazy2")
+    name = "contact_planner_lazy"
+    nodes(generators=names, planner=name)
+    topics = {g: ros_client.subscribe(f"/{g}/solutions", qos(depth=1000)) for g in names}
+    for topic in topics.values():
+        topic.wait_matched(1)
+    rid = "lazy-affinity"
+    try:
+        response, plan_dict = PlanCall(ros_client, f"/{name}/plan_contacts",
+                                       {"scenario": S2, "strategy": "greedy",
+                                        "request_id": rid}).wait()
+        assert response.success and plan_dict["status"] == "goal_reached", response.message
+        expected = len(plan_dict["postures"]) - 1   # the plan's transitions: all entered
+
+        def answered():   # request_id -> the generators that published its result
+            out = {}
+            for g, topic in topics.items():
+                for m in topic.snapshot():
+                    out.setdefault(str(m.get("request_id", "")), set()).add(g)
+            return out
+
+        deadline = time.monotonic() + 30.0   # the results' messages may trail the response
+        while True:
+            seen = answered()
+            motions = [r for r in seen if r.startswith(rid + "/") and r.endswith("/motion")]
+            if len(motions) >= expected or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        answered = seen
+        assert len(motions) == expected
+        for r in motions:
+            assert answered[r] == answered[r[:-len("/motion")]], r
+        postures = [r for r in answered if r.startswith(rid + "/") and r not in motions]
+        assert {g for r in postures for g in answered[r]} == set(names)   # both solved some
+        for entry in plan_dict["postures"][1:]:
+            assert entry["result"]["motion"]["status"] == "found", entry["contacts"]
+    finally:
+        for topic in topics.values():
+            ros_client.unsubscribe(topic)

@@ -372,7 +372,9 @@ def test_the_service_compiles_a_scenario_at_once_and_an_inline_system_when_it_co
     service = service_core.PostureService([CONFIG], [CONFIG / "scenarios"])
     inline = {"system": tiny_scenario(), "contacts": ["C1"]}
     for count in range(1, service_core.INLINE_COMPILE_AFTER + 1):
-        success, code, message, _ = service.handle(json.dumps(inline))
+        # another seed each time: the same request again would be answered from the results
+        success, code, message, _ = service.handle(json.dumps(dict(inline,
+                                                                   options={"seed": count})))
         assert success, message
         assert asked == ([] if count < service_core.INLINE_COMPILE_AFTER else ["tiny"])
     service.handle(json.dumps({"scenario": "seed_s1_one_platform", "contacts": ["C1"]}))

@@ -326,8 +326,7 @@ def test_a_transition_without_a_motion_makes_the_planner_look_elsewhere(tmp_path
                            "motion_options": {"time_limit_s": 6.0}}, model_dirs, events.append)
     assert [p["contacts"] for p in walled["postures"][:1]] == [["C1"]]
     assert_motions_valid(walled, scenario, model_dirs)
-    refused = [e for e in events if e["kind"] == "child_solved"
-               and e["status"] == "motion_not_found"]
+    refused = [e for e in events if e["kind"] == "motion_planned" and e["status"] == "not_found"]
     assert walled["statistics"]["motions_not_found"] == len(refused)
     if walled["status"] != "goal_reached":
         assert walled["status"] == "no_plan" and refused, walled["message"]
@@ -421,8 +420,7 @@ def test_without_sampling_a_transition_the_direct_path_cannot_do_is_refused():
     events = []
     result, _ = make_plan({"scenario": "seed_s3_swapped",
                            "motion_options": {"sampling": False}}, events=events.append)
-    refused = [e for e in events if e["kind"] == "child_solved"
-               and e["status"] == "motion_not_found"]
+    refused = [e for e in events if e["kind"] == "motion_planned" and e["status"] == "not_found"]
     if result["status"] == "goal_reached":   # the direct path sufficed after all: all verified
         assert_motions_valid(result, scenario_of("seed_s3_swapped"))
         return
@@ -442,10 +440,19 @@ def test_motions_can_be_switched_off():
 def test_child_requests_carry_the_parent_posture_and_the_options():
     _, solver = make_plan({"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 3},
                            "motion_options": {"approach_distance": 0.03}})
-    children = solver.requests[1:]
-    assert children and all(r["motion"]["options"] == {"approach_distance": 0.03}
-                            for r in children)
-    first = children[0]["motion"]["from"]
+    # lazy motions: a child's posture first, its motion when the search enters it (the same
+    # request again, with the motion)
+    children = [r for r in solver.requests[1:] if not r["request_id"].endswith("/motion")]
+    motions = [r for r in solver.requests if r["request_id"].endswith("/motion")]
+    assert children and not any("motion" in r for r in children)
+    assert motions and all(r["motion"]["options"] == {"approach_distance": 0.03}
+                           for r in motions)
+    by_id = {r["request_id"]: r for r in children}
+    for r in motions:
+        asked = {k: v for k, v in r.items() if k not in ("motion", "request_id")}
+        assert asked == {k: v for k, v in by_id[r["request_id"][:-len("/motion")]].items()
+                         if k != "request_id"}
+    first = motions[0]["motion"]["from"]
     assert [c["id"] for c in first["contacts"]] == ["C1"]
     assert set(first["entities"]) == {"platform", "stick", "floor"}
 
@@ -461,6 +468,38 @@ def test_bad_motion_options_are_refused(options, field):
         service.prepare(json.dumps({"scenario": "seed_s1_one_platform",
                                     "motion_options": options}))
     assert caught.value.field.startswith(field)
+
+
+def test_a_childs_motion_asked_later_comes_with_the_posture_solved_for_it():
+    """Lazy motions: the planner sends a child's request again, with its motion, when it enters
+    the child; the posture service answers with the posture it solved for that request (its
+    result cache), not a second solve, and the motion ends there (verified)."""
+    _, solver = make_plan({"scenario": "seed_s1_one_platform", "budgets": {"max_postures": 2}})
+    root, child = solver.requests[0], solver.requests[1]
+    assert "motion" not in child
+    service = PostureService([str(CONFIG)], [str(SCENARIOS)])
+    _, _, _, text = service.handle(json.dumps(root))
+    parent = json.loads(text)
+    ok, _, _, text = service.handle(json.dumps(child))
+    posture = json.loads(text)
+    assert ok and posture["status"] == "solved"
+    asked = dict(child, request_id="again/motion",
+                 motion={"from": {"entities": parent["entities"],
+                                  "contacts": parent["contacts"]}})
+    ok, _, _, text = service.handle(json.dumps(asked))
+    again = json.loads(text)
+    assert service.stats["result_cache_hits"] == 1
+    assert again["request_id"] == "again/motion"
+    for field in ("entities", "contacts", "objective", "solver"):
+        assert again[field] == posture[field]
+    assert again["motion"]["status"] in ("found", "not_found")
+    if again["motion"]["status"] == "found":
+        assert not verify_motion(again["motion"], parent, again,
+                                 scenario_of("seed_s1_one_platform"), [CONFIG])
+    # another request (other options) is solved, not taken from the cache
+    other = dict(child, options=dict(child["options"], max_iterations=77))
+    service.handle(json.dumps(other))
+    assert service.stats["result_cache_hits"] == 1
 
 
 def test_a_motion_on_request_between_two_postures():

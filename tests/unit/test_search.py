@@ -103,6 +103,8 @@ def make_problem(contacts, init, final, strategy="greedy", goal=None, contact_ch
     # the default (superset with an object tolerance) is exercised on the real scenarios.
     # contact_change 0: the thesis's cost (sum of metrics), for which these graphs were drawn.
     kw.setdefault("final_match", "exact")
+    # The fake solver plans no motions; the lazy motions' search is test_lazy_motions.py's.
+    kw.setdefault("motions", False)
     if goal is None:
         goal = Goal(object=OBJ, position=GOAL_POS)
     return PlanningProblem(contacts=contacts, initial_posture=P(init), final_posture=P(final),

@@ -45,9 +45,7 @@ def search_greedy(run: SearchRun, root: Node) -> None:
         children = run.children_of(current, lambda key: key in visited)
         evaluated = run.expand(current, children)
         nodes = [run.add_node(ev, current) for ev in evaluated if ev.feasible]
-        goals = sorted((n for n in nodes if run.is_goal(n)), key=run.greedy_order)
-        if goals:
-            run.reached(goals[0])
+        _reach_first(run, sorted((n for n in nodes if run.is_goal(n)), key=run.greedy_order))
         stack.append(_Level(current, deque(sorted(nodes, key=run.greedy_order))))
 
         # choose the next node: best remaining child of the deepest level that has one
@@ -60,7 +58,7 @@ def search_greedy(run: SearchRun, root: Node) -> None:
             nxt = None
             while level.remaining:
                 candidate = level.remaining.popleft()
-                if candidate.key in visited:
+                if candidate.key in visited or not run.enter(candidate):
                     store.release(candidate)
                     continue
                 nxt = candidate
@@ -85,10 +83,16 @@ def _revive(run: SearchRun, visited: set) -> list:
         by_parent.setdefault(parent.id, (parent, []))[1].append(run.add_node(ev, parent))
 
     run.retry_refused(lambda parent, key: key in visited, accept)
-    goals = sorted((n for _, nodes in by_parent.values() for n in nodes if run.is_goal(n)),
-                   key=run.greedy_order)
-    if goals:
-        run.reached(goals[0])
+    _reach_first(run, sorted((n for _, nodes in by_parent.values() for n in nodes
+                              if run.is_goal(n)), key=run.greedy_order))
     levels = sorted(by_parent.values(), key=lambda item: (item[0].depth, item[0].id))
     return [_Level(parent, deque(sorted(nodes, key=run.greedy_order)))
             for parent, nodes in levels]
+
+
+def _reach_first(run: SearchRun, goals: list) -> None:
+    """Stops the search at the first of the goal nodes (best first) that it can enter (its
+    motion found); the others stay children like any other."""
+    for goal in goals:
+        if run.enter(goal):
+            run.reached(goal)

@@ -68,6 +68,9 @@ def search_optimal(run: SearchRun, root: Node) -> None:
             if node is None or open_best.get(node.key) != node_id:
                 continue  # superseded by a cheaper node of the same posture
             del open_best[node.key]
+            if not run.enter(node):   # no motion from its parent: another path may reach it
+                store.release(node)
+                continue
             if run.is_goal(node):
                 run.reached(node)
             closed.add(node.key)

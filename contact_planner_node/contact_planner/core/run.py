@@ -33,8 +33,8 @@ from .postures import (TRANSFER, Adjacent, Posture, adjacent_postures, invalid_r
 from .problem import PlanningProblem
 from .requests import (build_child_request, build_request, build_root_request,
                        fixed_locations_from, initial_guess_from, locations_by_id)
-from .solver_interface import (PROVEN, RETRYABLE, Cancelled, PostureSolver, SolverUnavailable,
-                               is_feasible)
+from .solver_interface import (MOTION_REQUEST_SUFFIX, PROVEN, RETRYABLE, Cancelled,
+                               PostureSolver, SolverUnavailable, is_feasible)
 from .tree import Node, NodeStore, node_key
 
 # a contact is at its target when its location is within these of the target's (m, m, rad)
@@ -91,6 +91,7 @@ class Evaluated:
     feasible: bool
     metric: Optional[float]
     target: Optional[dict] = None
+    motion_request: Optional[dict] = None  # lazy motions: the request that asks for its motion
 
 
 @dataclass
@@ -182,7 +183,8 @@ class SearchRun:
         return f"{self.problem.request_id}/{self.stats['postures_solved'] + offset}"
 
     # ------------------------------------------------------------------ solving
-    def _solve(self, requests: list) -> list:
+    def _solve(self, requests: list, postures: bool = True) -> list:
+        """postures False: the requests ask for motions of postures solved before."""
         self.stats["solver_calls"] += 1
         try:
             results = self.solver.solve_many(requests)
@@ -198,7 +200,8 @@ class SearchRun:
             message = f"posture solver returned {len(results)} results for {len(requests)} requests"
             self.emit("solver_error", message=message)
             raise Stop(SOLVER_ERROR, message)
-        self.stats["postures_solved"] += len(requests)
+        if postures:
+            self.stats["postures_solved"] += len(requests)
         return results
 
     def _evaluate(self, adjacent: Adjacent, result, parent: Optional[Node], batch_time: float,
@@ -381,10 +384,16 @@ class SearchRun:
         options = self._options()
         requests = [self._child_request(node, c, options, i) for i, c in enumerate(children)]
         t = self.elapsed()
-        results = self._solve(requests)
+        # Lazy motions: the postures now, the motion of a child when the search enters it
+        # (enter): most solved children are never entered, and their motions cost as much as
+        # their postures.
+        results = self._solve([_without_motion(r) for r in requests])
         batch_time = self.elapsed() - t
         evaluated = [self._evaluate(c.adjacent, r, node, batch_time, target=c.target)
                      for c, r in zip(children, results)]
+        for ev, request in zip(evaluated, requests):
+            if ev.feasible and "motion" in request:
+                ev.motion_request = request
         for c, ev in zip(children, evaluated):
             if ev.feasible or ev.status not in RETRYABLE + (MOTION_NOT_FOUND,):
                 continue
@@ -436,6 +445,64 @@ class SearchRun:
             for r in waiting:
                 self.store.unhold(r.parent)
 
+    def enter(self, node: Node) -> bool:
+        """Whether the search may enter ``node`` (descend into it, or take it as the goal): its
+        motion from the parent, asked for now if its posture was solved without (lazy motions,
+        expand), is found. The request is the child's own again, with its ``motion``: the
+        generator answers with the posture it solved for it (its result cache) and the motion.
+        A child without a motion is refused like an infeasible one (motion_planned event,
+        statistics.motions_not_found) and solved again, without the warm start, before the
+        search answers no_plan (retry_options)."""
+        if node.no_motion:
+            return False
+        request, node.motion_request = node.motion_request, None
+        if request is None:
+            return True
+        self.check_batch(0)
+        parent = self.store.get(node.parent)
+        t = self.elapsed()
+        motion_id = request["request_id"] + MOTION_REQUEST_SUFFIX
+        (result,) = self._solve([dict(request, request_id=motion_id)], postures=False)
+        reason, value = self._motion_verdict(result)
+        motion = result.get("motion") if isinstance(result, dict) else None
+        self.emit("motion_planned", contacts=node.contacts, parent=parent.contacts,
+                  status="not_found" if reason else "found",
+                  compute_time_s=float((motion or {}).get("compute_time_s",
+                                                          self.elapsed() - t)),
+                  **({"reason": reason} if reason else {}))
+        if reason is None:
+            # the posture solved for the request: the same, unless another generator (without
+            # this result in its cache) solved it again
+            node.result, node.metric = result, value
+            node.cost = parent.cost + value + self.problem.weights.contact_change
+            return True
+        self._refuse_motion(node, parent)
+        return False
+
+    def _motion_verdict(self, result) -> tuple:
+        """(why the child cannot be entered or None, its metric) of a motion request's result."""
+        if not is_feasible(result):
+            message = result.get("message") if isinstance(result, dict) else None
+            return f"its posture was not solved again ({message or 'no result'})", None
+        reason = motion_refusal(result)
+        if reason is not None:
+            return reason, None
+        try:
+            return None, metric(result, self.problem.weights, self.problem.goal)
+        except (MetricError, KeyError, TypeError, ValueError) as exc:
+            return f"its result is unusable ({exc})", None
+
+    def _refuse_motion(self, node: Node, parent: Node) -> None:
+        node.no_motion = True
+        self.stats["motions_not_found"] += 1
+        if self.problem.retry_options:
+            self.store.hold(parent)   # its result is the retry's start
+            candidate = Candidate(Adjacent(node.posture, node.transition, node.changed_contact),
+                                  node.target)
+            self.refused.append(Refused(parent, candidate, MOTION_NOT_FOUND))
+        else:
+            self.not_retried += 1
+
     # ------------------------------------------------------------------ nodes
     def add_node(self, ev: Evaluated, parent: Optional[Node]) -> Node:
         child = ev.adjacent.child
@@ -444,6 +511,7 @@ class SearchRun:
                               changed_contact=ev.adjacent.contact_id,
                               step_cost=self.problem.weights.contact_change,
                               placed=self.placed_in(child, ev.result))
+        node.motion_request, node.target = ev.motion_request, ev.target
         if self.best is None or (node.metric, node.cost) < (self.best.metric, self.best.cost):
             old, self.best = self.best, node
             self.store.pin(node)
@@ -486,6 +554,8 @@ class SearchRun:
             parts.append(f"{self.not_retried} not found and not retried (retry_options is off)")
         if refused["other"]:
             parts.append(f"{refused['other']} unusable results")
+        if self.stats["motions_not_found"]:
+            parts.append(f"{self.stats['motions_not_found']} without a motion from the parent")
         return f"; of the refused children: {', '.join(parts)}" if parts else ""
 
 
@@ -498,6 +568,10 @@ def _near(location: dict, target: dict) -> bool:
 
 def _fmt(p) -> str:
     return "{" + ", ".join(posture_key(p)) + "}"
+
+
+def _without_motion(request: dict) -> dict:
+    return {k: v for k, v in request.items() if k != "motion"}
 
 
 def motion_refusal(result) -> Optional[str]:

@@ -18,6 +18,19 @@ PROVEN = ("unreachable",)
 RETRYABLE = ("infeasible", "not_found", "time_limit", "solver_error")
 
 
+# Lazy motions (run.py, SearchRun.enter): the request that asks for an entered child's motion is
+# the child's request again, its request_id this suffix added; a solver sends it where the
+# child was solved if it can (that generator's result cache holds the posture).
+MOTION_REQUEST_SUFFIX = "/motion"
+
+
+def repeated_request_id(request_id: str):
+    """The request_id of the child request that a motion request repeats, or None."""
+    if request_id.endswith(MOTION_REQUEST_SUFFIX):
+        return request_id[:-len(MOTION_REQUEST_SUFFIX)]
+    return None
+
+
 class SolverUnavailable(RuntimeError):
     """The solver could not be reached or answered out of contract (transport failure, timeout of
     the transport, wrong number of results). The plan ends with status ``solver_error``."""

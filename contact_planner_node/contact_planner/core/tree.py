@@ -32,6 +32,11 @@ class Node:
     n_children: int = 0  # stored nodes whose parent this is
     released: bool = False
     pinned: bool = False
+    # lazy motions (run.py, SearchRun.enter): the child request that asks for the motion from the
+    # parent, until the search enters the node; the target its new contact was made at
+    motion_request: Optional[dict] = None
+    no_motion: bool = False   # asked, and not found: the search does not enter it
+    target: Optional[dict] = None
 
     @property
     def contacts(self) -> list:
