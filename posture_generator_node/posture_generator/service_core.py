@@ -27,6 +27,10 @@ then the posture (unknown contacts, a surface used twice, a contact whose surfac
 meet). The time limit a request asks (options.time_limit_s, default 10 s) is clamped to
 ``max_solve_time_s``.
 
+The same request again (``request_id`` and ``motion`` aside) gets the posture solved for it
+before, from the last RESULT_CACHE_SIZE solved results, without a second solve: so the
+planner's lazy motions (the child's request again, with its ``motion``) cost the motion only.
+
 Nothing a request contains can crash the service: unexpected exceptions become INTERNAL_ERROR.
 """
 from __future__ import annotations

@@ -8,8 +8,10 @@ Child of a solved parent:
   * ``initial_guess``: the parent's ``entities`` (joints and base), a warm start;
   * goal, weights, options and the scenario reference (name or inline system) passed through;
   * ``motion`` (when the problem asks for motions): the parent posture (its entities and its
-    contacts' locations) and the motion options, so that the generator that solves the child
-    also plans the motion from the parent to it (docs/contracts.md, "Motions").
+    contacts' locations) and the motion options, so that the generator plans the motion from
+    the parent to the child's posture. The search sends a child's request without it first
+    and again with it when it enters the child (lazy motions, run.py's SearchRun.enter; docs/
+    contracts.md, "Motions"); a retry asks for both at once.
 """
 
 from __future__ import annotations
