@@ -256,7 +256,10 @@ def test_batches_use_both_generators(ros_client, events, solutions):
     counts = {}
     for name, collector in solutions.items():
         msgs = collector.wait_for(lambda ms: True, timeout=1)
-        counts[name] = sum(1 for m in msgs if str(m.get("request_id", "")).startswith("e2e-spread/"))
+        ids = [str(m.get("request_id", "")) for m in msgs]
+        # the postures (not the lazy motions' requests, the children's again: request_id/motion)
+        counts[name] = sum(1 for i in ids if i.startswith("e2e-spread/")
+                           and not i.endswith("/motion"))
     assert sum(counts.values()) == solved, counts
     assert all(n > 0 for n in counts.values()), counts
 
