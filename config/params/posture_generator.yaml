@@ -17,6 +17,10 @@ posture_generator:
     max_request_bytes: 1000000
     # Loaded systems kept for reuse (LRU; named scenarios by name, inline ones by content).
     cache_size: 8
+    # Solved results kept by request (LRU, 0..100000; 0: none): the same request again
+    # (request_id and motion aside) gets the posture solved for it, as the planner's lazy motions
+    # send it (the child's request again, with its motion).
+    result_cache_size: 256
     # Service and result topic; "~/" = under the node's name (/posture_generator/solve_posture).
     service_name: "~/solve_posture"
     solutions_topic: "~/solutions"

@@ -24,10 +24,10 @@ PROBLEM_TOO_LARGE, CONTRADICTORY_POSTURE, INTERNAL_ERROR, or BUSY: see Admission
 
 Parameters (all read once at start-up, hence read-only): model_dirs, scenario_dirs (relative
 entries are resolved against $CONTACT_PLANNING_ROOT, else the repository the package runs from,
-else the current directory), max_request_bytes, cache_size, service_name, solutions_topic,
-max_queued_requests, service_queue_depth; the limits max_solve_time_s (options.time_limit_s is
-clamped to it), max_json_depth, max_entities, max_links, max_joints, max_contacts,
-max_collision_pairs (see core/limits.py).
+else the current directory), max_request_bytes, cache_size, result_cache_size, service_name,
+solutions_topic, max_queued_requests, service_queue_depth; the limits max_solve_time_s
+(options.time_limit_s is clamped to it), max_json_depth, max_entities, max_links, max_joints,
+max_contacts, max_collision_pairs (see core/limits.py).
 
 Admission: one request is solved at a time, by a solver thread (service_core.SolveQueue): a
 generator is one CPU's worth of solving, and more generator processes are how the planner gets
@@ -69,8 +69,8 @@ from .core import RequestError
 from .core.limits import Limits
 from .service_core import (DEFAULT_CACHE_SIZE, DEFAULT_MAX_QUEUED_REQUESTS,
                            DEFAULT_MAX_REQUEST_BYTES, DEFAULT_MAX_SOLVE_TIME_S,
-                           DEFAULT_SERVICE_QUEUE_DEPTH, LIMIT_PARAMETERS, PostureService,
-                           SolveQueue, error_message, resolve_dirs)
+                           DEFAULT_SERVICE_QUEUE_DEPTH, LIMIT_PARAMETERS, RESULT_CACHE_SIZE,
+                           PostureService, SolveQueue, error_message, resolve_dirs)
 
 NODE_NAME = "posture_generator"
 SOLUTIONS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -144,6 +144,15 @@ class PostureGeneratorNode(Node):
                                 integer_range=[IntegerRange(from_value=1, to_value=1000,
                                                             step=1)])
         ).value
+        result_cache_size = self.declare_parameter(
+            "result_cache_size", RESULT_CACHE_SIZE,
+            ParameterDescriptor(description="Solved results kept by request (LRU): the same "
+                                "request again, request_id and motion aside, gets the posture "
+                                "solved for it without a second solve, as the planner's lazy "
+                                "motions send it. 0: every request is solved.", read_only=True,
+                                integer_range=[IntegerRange(from_value=0, to_value=100_000,
+                                                            step=1)])
+        ).value
         service_name = self.declare_parameter(
             "service_name", "~/solve_posture",
             ParameterDescriptor(description="Name of the SolvePosture service ('~/' = under "
@@ -174,7 +183,7 @@ class PostureGeneratorNode(Node):
         self.model_dirs = resolve_dirs(model_dirs)
         self.scenario_dirs = resolve_dirs(scenario_dirs)
         self.core = PostureService(self.model_dirs, self.scenario_dirs, max_bytes, cache_size,
-                                   self.limits, max_solve_time)
+                                   self.limits, max_solve_time, result_cache_size)
         self._publisher = self.create_publisher(String, topic, SOLUTIONS_QOS)
         # Results are published after the response has gone out: the caller waits on the
         # response, the topic's subscribers do not. A guard condition hands the message to the

@@ -28,8 +28,9 @@ meet). The time limit a request asks (options.time_limit_s, default 10 s) is cla
 ``max_solve_time_s``.
 
 The same request again (``request_id`` and ``motion`` aside) gets the posture solved for it
-before, from the last RESULT_CACHE_SIZE solved results, without a second solve: so the
-planner's lazy motions (the child's request again, with its ``motion``) cost the motion only.
+before, from the last ``result_cache_size`` solved results (default RESULT_CACHE_SIZE), without a
+second solve: so the planner's lazy motions (the child's request again, with its ``motion``)
+cost the motion only.
 
 Nothing a request contains can crash the service: unexpected exceptions become INTERNAL_ERROR.
 """
@@ -60,7 +61,8 @@ DEFAULT_CACHE_SIZE = 8
 # Posture results kept per request (its text without request_id and motion): the planner asks
 # for a child's motion only when it enters the child (lazy motions, contact_planner run.py), by
 # sending the child's request again with its `motion`; the posture is then this one, not solved
-# twice. A batch of a large scene has tens of children; 256 results are a few MB.
+# twice. A batch of a large scene has tens of children; 256 results are a few MB. The node's
+# result_cache_size parameter; 0: every request is solved.
 RESULT_CACHE_SIZE = 256
 DEFAULT_MAX_SOLVE_TIME_S = 60.0
 DEFAULT_MAX_QUEUED_REQUESTS = 4
@@ -268,12 +270,14 @@ class PostureService:
 
     def __init__(self, model_dirs, scenario_dirs, max_request_bytes=DEFAULT_MAX_REQUEST_BYTES,
                  cache_size=DEFAULT_CACHE_SIZE, limits: Limits | None = None,
-                 max_solve_time_s: float = DEFAULT_MAX_SOLVE_TIME_S):
+                 max_solve_time_s: float = DEFAULT_MAX_SOLVE_TIME_S,
+                 result_cache_size: int = RESULT_CACHE_SIZE):
         self.library = ModelLibrary(model_dirs=list(model_dirs), scenario_dirs=list(scenario_dirs))
         self.max_request_bytes = int(max_request_bytes)
         self.cache_size = max(1, int(cache_size))
         self.limits = limits or Limits()
         self.max_solve_time_s = float(max_solve_time_s)
+        self.result_cache_size = max(0, int(result_cache_size))
         self._generators: collections.OrderedDict = collections.OrderedDict()
         # one MotionPlanner per cached System (kept while its System is)
         self._motion_planners: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -344,7 +348,7 @@ class PostureService:
 
     def _solve(self, generator, request) -> dict:
         """The posture of the request: solved, or the result of the same request solved before
-        (RESULT_CACHE_SIZE; a solve is a function of its request, seeds included). Only solved
+        (result_cache_size; a solve is a function of its request, seeds included). Only solved
         postures are kept: a request refused for want of time gets its own attempt again."""
         posture = {k: v for k, v in request.items() if k not in ("request_id", "motion")}
         digest = hashlib.sha256(canonical_json(posture).encode()).hexdigest()
@@ -356,10 +360,10 @@ class PostureService:
             result["request_id"] = str(request.get("request_id", ""))
             return result
         result = generator.solve(request)
-        if result.get("status") != "solved":
+        if result.get("status") != "solved" or not self.result_cache_size:
             return result
         self._results[digest] = self._dump_result(result)
-        while len(self._results) > RESULT_CACHE_SIZE:
+        while len(self._results) > self.result_cache_size:
             self._results.popitem(last=False)
         return result
 

@@ -179,8 +179,8 @@ def test_inline_system_is_solved(ros_client, posture_node):
 # --------------------------------------------------------------------------------------------
 def test_parameters_are_declared_with_descriptions(ros_client, posture_node):
     from rcl_interfaces.srv import DescribeParameters, GetParameters
-    names = ["model_dirs", "scenario_dirs", "max_request_bytes", "cache_size", "service_name",
-             "solutions_topic"]
+    names = ["model_dirs", "scenario_dirs", "max_request_bytes", "cache_size",
+             "result_cache_size", "service_name", "solutions_topic"]
     request = DescribeParameters.Request()
     request.names = names
     ros_client.wait_for_service(DescribeParameters, "/posture_generator/describe_parameters")

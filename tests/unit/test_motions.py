@@ -500,6 +500,11 @@ def test_a_childs_motion_asked_later_comes_with_the_posture_solved_for_it():
     other = dict(child, options=dict(child["options"], max_iterations=77))
     service.handle(json.dumps(other))
     assert service.stats["result_cache_hits"] == 1
+    # result_cache_size 0 (the node's parameter): the same request is solved again
+    uncached = PostureService([str(CONFIG)], [str(SCENARIOS)], result_cache_size=0)
+    for _ in range(2):
+        uncached.handle(json.dumps(child))
+    assert uncached.stats["result_cache_hits"] == 0 and uncached.stats["solved"] == 2
 
 
 def test_a_motion_on_request_between_two_postures():
