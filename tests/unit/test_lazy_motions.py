@@ -97,7 +97,8 @@ def test_a_goal_without_a_motion_is_not_the_plan(strategy):
     assert len(retried) == 1 and retried[0]["options"]["max_iterations"] == 500
     assert out["statistics"]["retried"] == 1 and out["statistics"]["retried_solved"] == 0
     assert out["statistics"]["motions_not_found"] == 2   # on entering, then the retry's
-    assert "without a motion from the parent" in out["message"]
+    assert "2 without a motion from the parent" in out["message"]
+    assert "unusable" not in out["message"]   # the retry's refusal is counted once, as motionless
 
 
 def test_motions_off_asks_for_none():

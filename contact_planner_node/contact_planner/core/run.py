@@ -122,6 +122,7 @@ class SearchRun:
         self.refused: list[Refused] = []      # unproven refusals not yet retried
         self.failed_retries = 0               # refused again after their retry
         self.not_retried = 0                  # unproven refusals while retry_options is off
+        self.motionless_results = 0           # of refused["other"]: solved, no motion found
         self.targets: dict = {}               # final contact id -> target location
         self.final_contacts_missed = False    # a posture with the final contacts missed the goal
 
@@ -210,9 +211,10 @@ class SearchRun:
         status = result.get("status") if isinstance(result, dict) else None
         feasible, value = is_feasible(result), None
         motion_reason = motion_refusal(result) if feasible else None
-        if motion_reason is not None:  # the posture holds, but no motion reaches it
+        if motion_reason is not None:  # the posture holds, but no motion reaches it (a retry)
             feasible, status = False, MOTION_NOT_FOUND
             self.stats["motions_not_found"] += 1
+            self.motionless_results += 1
         if feasible:
             try:
                 value = metric(result, p.weights, p.goal)
@@ -552,8 +554,9 @@ class SearchRun:
                          "retried with retry_options (a larger budget, more starts)")
         if self.not_retried:
             parts.append(f"{self.not_retried} not found and not retried (retry_options is off)")
-        if refused["other"]:
-            parts.append(f"{refused['other']} unusable results")
+        unusable = refused["other"] - self.motionless_results
+        if unusable:
+            parts.append(f"{unusable} unusable results")
         if self.stats["motions_not_found"]:
             parts.append(f"{self.stats['motions_not_found']} without a motion from the parent")
         return f"; of the refused children: {', '.join(parts)}" if parts else ""
