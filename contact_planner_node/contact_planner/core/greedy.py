@@ -11,7 +11,12 @@ search descends into it (as in the thesis: a child solved but not entered may be
 from another parent); visited postures are never entered again.
 
 Goal test: on the root, then on each solved child as soon as its batch returns (among goal
-children the best metric wins) -- the search stops there instead of descending elsewhere first.
+children the best metric whose motion is found wins) -- the search stops there instead of
+descending elsewhere first.
+
+Lazy motions (run.py, SearchRun.enter): a child's motion from its parent is planned when the
+search descends into it or takes it as the goal; a child without one is passed over like a
+visited one (and retried before no_plan).
 
 Children refused without a proof (run.py) are solved again, with the problem's retry options,
 once every level is exhausted and before the search answers no_plan; the unvisited ones that

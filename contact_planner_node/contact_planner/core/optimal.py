@@ -20,6 +20,11 @@ Memory: only generated feasible nodes are stored, each with its result once and 
 closed nodes stay only while a stored descendant (or the pinned best partial node) needs them.
 The goal test is applied when a node is popped (needed for optimality).
 
+Lazy motions (run.py, SearchRun.enter): a node's motion from its parent is planned when it is
+popped, before the goal test; a node without one is dropped (lazy edge evaluation: the edge is
+removed, the posture may still be reached from another parent), so the plan is the cheapest
+among the paths whose every transition has a motion.
+
 Children refused without a proof (run.py) are solved again, with the problem's retry options,
 when the frontier runs empty and before the search answers no_plan; those that come back feasible
 enter the frontier with their cost and the search goes on. The plan is then the cheapest among
