@@ -8,9 +8,16 @@ found, unless the (parent, child) transition is in ``blocked``.
 """
 from __future__ import annotations
 
-import pytest
+import heapq
+import math
 
-from test_search import S1, S3, FakeSolver, P, arm_contacts, make_problem
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_search import (S1, S3, FakeSolver, P, arm_contacts, fake_metric, feasibility_graphs,
+                         make_problem)
+
+from contact_planner.core import adjacent_postures
 
 from contact_planner.core import plan
 
@@ -34,8 +41,8 @@ class MotionFake(FakeSolver):
         return [r for call in self.calls for r in call if "motion" in r]
 
 
-def run(table, init, final, strategy="greedy", blocked=(), **kw):
-    problem = make_problem(arm_contacts(4), init, final, strategy, motions=True, **kw)
+def run(table, init, final, strategy="greedy", blocked=(), contacts=None, **kw):
+    problem = make_problem(contacts or arm_contacts(4), init, final, strategy, motions=True, **kw)
     solver, events = MotionFake(table, blocked), []
     return plan(problem, solver, events.append), solver, events
 
@@ -107,3 +114,76 @@ def test_motions_off_asks_for_none():
     out = plan(problem, solver)
     assert out["status"] == "goal_reached" and not solver.motion_requests()
     assert all("motion" not in p["result"] for p in out["postures"])
+
+
+@pytest.mark.parametrize("b_metric", [2.0, 1.5])
+def test_optimal_does_not_skip_a_path_for_a_waiting_node_without_a_motion(b_metric):
+    """{C1,C2,C3} is reached from {C1,C2} (cost 2) before {C1,C3} (cost b_metric) is expanded.
+    There, A* keeps the child {C1,C2,C3} out for the cheaper one waiting in the frontier: not
+    solved (b_metric 2: it cannot cost less than 2) or solved and dropped (1.5: it costs 2.5).
+    The waiting one's motion is blocked: its motion is checked when it keeps another out, it
+    leaves the frontier, and the plan goes through {C1,C3}."""
+    table = {("C1",): (1.0, 0.0), ("C1", "C2"): (1.0, 0.0),
+             ("C1", "C3"): (1.0, math.sqrt(b_metric - 1.0)),
+             ("C1", "C2", "C3"): (1.0, 0.0), ("C2", "C3"): (0.0, 0.0)}
+    out, solver, events = run(table, ["C1"], ["C2", "C3"], "optimal",
+                              blocked=[(["C1", "C2"], ["C1", "C2", "C3"])])
+    assert out["status"] == "goal_reached", out["message"]
+    assert sequence(out) == [["C1"], ["C1", "C3"], ["C1", "C2", "C3"], ["C2", "C3"]]
+    assert_every_transition_has_its_motion(out)
+
+
+def cheapest_with_motions(contacts, table, init, final, n_min, step, blocked):
+    """Dijkstra over the fake's graph without the blocked transitions: the cheapest cost (sum of
+    metric + step after the root), or None when no path exists."""
+    dist = {P(init): 0.0}
+    heap = [(0.0, tuple(sorted(init)))]
+    while heap:
+        d, key = heapq.heappop(heap)
+        p = P(key)
+        if d > dist[p]:
+            continue
+        if p == P(final):
+            return d
+        for child, _, _ in adjacent_postures(p, contacts, n_min):
+            if child not in table or (p, child) in blocked:
+                continue
+            nd = d + fake_metric(table[child]) + step
+            if nd < dist.get(child, math.inf):
+                dist[child] = nd
+                heapq.heappush(heap, (nd, tuple(sorted(child))))
+    return None
+
+
+@st.composite
+def graphs_with_blocked_motions(draw):
+    contacts, table, init, final, n_min, step = draw(feasibility_graphs())
+    table.setdefault(init, (4.0, 1.0))
+    edges = sorted((tuple(sorted(p)), tuple(sorted(c))) for p in table
+                   for c, _, _ in adjacent_postures(p, contacts, n_min) if c in table)
+    blocked = draw(st.lists(st.sampled_from(edges), unique=True,
+                            max_size=len(edges) // 2)) if edges else []
+    return contacts, table, init, final, n_min, step, blocked
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(graphs_with_blocked_motions())
+def test_property_lazy_motions_keep_both_searches_complete_and_optimal_optimal(graph):
+    """On random graphs with random transitions without a motion: a plan exists iff both
+    searches find one, none of its transitions is blocked, and optimal's cost is the cheapest
+    over the transitions that have a motion."""
+    contacts, table, init, final, n_min, step, blocked = graph
+    blocked_sets = {(P(a), P(b)) for a, b in blocked}
+    best = cheapest_with_motions(contacts, table, init, final, n_min, step, blocked_sets)
+    for strategy in ("greedy", "optimal"):
+        out, _, _ = run(table, sorted(init), sorted(final), strategy, blocked=blocked,
+                        contacts=contacts, n_min=n_min, contact_change=step)
+        if best is None:
+            assert out["status"] == "no_plan", out["message"]
+            continue
+        assert out["status"] == "goal_reached", (strategy, out["message"])
+        path = [P(p["contacts"]) for p in out["postures"]]
+        assert all((a, b) not in blocked_sets for a, b in zip(path, path[1:]))
+        assert_every_transition_has_its_motion(out)
+        if strategy == "optimal":
+            assert out["postures"][-1]["cumulative_cost"] == pytest.approx(best)

@@ -22,8 +22,10 @@ The goal test is applied when a node is popped (needed for optimality).
 
 Lazy motions (run.py, SearchRun.enter): a node's motion from its parent is planned when it is
 popped, before the goal test; a node without one is dropped (lazy edge evaluation: the edge is
-removed, the posture may still be reached from another parent), so the plan is the cheapest
-among the paths whose every transition has a motion.
+removed, the posture may still be reached from another parent). A frontier node that keeps
+another path out (a child not solved or not stored because it waits there more cheaply) has its
+motion checked then, and leaves the frontier without one; so the plan is the cheapest among the
+paths whose every transition has a motion.
 
 Children refused without a proof (run.py) are solved again, with the problem's retry options,
 when the frontier runs empty and before the search answers no_plan; those that come back feasible
@@ -48,15 +50,28 @@ def search_optimal(run: SearchRun, root: Node) -> None:
     open_best: dict = {root.key: root.id}  # identity -> id of its cheapest frontier node
     closed: set = set()
 
+    def waiting(key):
+        """The frontier node of this identity, if any, with its motion from its parent: a node
+        that keeps another path out must have one (lazy motions), else it leaves the frontier
+        and the other path is taken."""
+        other = store.get(open_best.get(key))
+        if other is None or run.enter(other):
+            return other
+        del open_best[key]
+        store.release(other)
+        return None
+
     def cannot_improve(key, g_parent) -> bool:
         if key in closed:
             return True
         other = store.get(open_best.get(key))
-        return other is not None and other.cost <= g_parent + step
+        return other is not None and other.cost <= g_parent + step and waiting(key) is not None
 
     def push(parent: Node, ev) -> None:
         child = run.add_node(ev, parent)
         other = store.get(open_best.get(child.key))
+        if other is not None and other.cost <= child.cost:
+            other = waiting(child.key)   # it keeps the child out only with its motion
         if child.key in closed or (other is not None and other.cost <= child.cost):
             store.release(child)   # a free contact that landed on a posture already reached
             return
