@@ -8,18 +8,15 @@ found, unless the (parent, child) transition is in ``blocked``.
 """
 from __future__ import annotations
 
-import heapq
 import math
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_search import (S1, S3, FakeSolver, P, arm_contacts, fake_metric, feasibility_graphs,
+from test_search import (S1, S3, FakeSolver, P, arm_contacts, brute_force, feasibility_graphs,
                          make_problem)
 
-from contact_planner.core import adjacent_postures
-
-from contact_planner.core import plan
+from contact_planner.core import adjacent_postures, plan
 
 
 class MotionFake(FakeSolver):
@@ -133,28 +130,6 @@ def test_optimal_does_not_skip_a_path_for_a_waiting_node_without_a_motion(b_metr
     assert_every_transition_has_its_motion(out)
 
 
-def cheapest_with_motions(contacts, table, init, final, n_min, step, blocked):
-    """Dijkstra over the fake's graph without the blocked transitions: the cheapest cost (sum of
-    metric + step after the root), or None when no path exists."""
-    dist = {P(init): 0.0}
-    heap = [(0.0, tuple(sorted(init)))]
-    while heap:
-        d, key = heapq.heappop(heap)
-        p = P(key)
-        if d > dist[p]:
-            continue
-        if p == P(final):
-            return d
-        for child, _, _ in adjacent_postures(p, contacts, n_min):
-            if child not in table or (p, child) in blocked:
-                continue
-            nd = d + fake_metric(table[child]) + step
-            if nd < dist.get(child, math.inf):
-                dist[child] = nd
-                heapq.heappush(heap, (nd, tuple(sorted(child))))
-    return None
-
-
 @st.composite
 def graphs_with_blocked_motions(draw):
     contacts, table, init, final, n_min, step = draw(feasibility_graphs())
@@ -174,11 +149,11 @@ def test_property_lazy_motions_keep_both_searches_complete_and_optimal_optimal(g
     over the transitions that have a motion."""
     contacts, table, init, final, n_min, step, blocked = graph
     blocked_sets = {(P(a), P(b)) for a, b in blocked}
-    best = cheapest_with_motions(contacts, table, init, final, n_min, step, blocked_sets)
+    found, best = brute_force(contacts, table, init, final, n_min, step, blocked_sets)
     for strategy in ("greedy", "optimal"):
         out, _, _ = run(table, sorted(init), sorted(final), strategy, blocked=blocked,
                         contacts=contacts, n_min=n_min, contact_change=step)
-        if best is None:
+        if found != "found":
             assert out["status"] == "no_plan", out["message"]
             continue
         assert out["status"] == "goal_reached", (strategy, out["message"])

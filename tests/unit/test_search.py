@@ -845,9 +845,9 @@ def test_peak_stored_nodes_bounded_on_a_larger_graph():
 
 
 # ---------------------------------------------------------------------------- property test
-def brute_force(contacts, table, init, final, n_min, step=0.0):
-    """Dijkstra over the fake's feasibility graph; cost = sum of (metric + step) after the
-    root."""
+def brute_force(contacts, table, init, final, n_min, step=0.0, blocked=frozenset()):
+    """Dijkstra over the fake's feasibility graph, without the ``blocked`` transitions (parent,
+    child); cost = sum of (metric + step) after the root."""
     if P(init) not in table:
         return "infeasible", None
     dist = {P(init): 0.0}
@@ -860,7 +860,7 @@ def brute_force(contacts, table, init, final, n_min, step=0.0):
         if p == P(final):
             return "found", d
         for child, _, _ in adjacent_postures(p, contacts, n_min):
-            if child not in table:
+            if child not in table or (p, child) in blocked:
                 continue
             nd = d + fake_metric(table[child]) + step
             if nd < dist.get(child, math.inf):
