@@ -85,8 +85,12 @@ def test_generator_fault_with_a_second_generator(ros_client, nodes, solutions, f
     validate_json(plan_dict, "plan")
     assert plan_dict["status"] == "goal_reached", plan_dict["message"]
     assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
-    # every posture of the plan from the batch after the fault on was solved by the spare
-    after = plan_dict["postures"][2:]
+    # every posture of the plan from the second batch after the fault on was solved by the
+    # spare. (The fault lands after the root's expansion is announced; by then the root's batch
+    # (a solve and a reach proof) and the next one's single solve may both have been answered,
+    # by either generator: postures[2] came from the victim in 5 of 18 runs, 6 per signal;
+    # with postures[3:], 12 of 12 passed.)
+    after = plan_dict["postures"][3:]
     spare_ids = {m["request_id"] for m in spare_solutions.wait_for(lambda ms: True, 1)}
     assert all(p["result"]["request_id"] in spare_ids for p in after)
     assert call.answered_at - injected < CALL_TIMEOUT + MARGIN + 60
