@@ -296,10 +296,14 @@ class PostureService:
                 check_values(request)
                 generator = self._generator_for(request)
                 clamped = self._clamp_time_limit(request)
-                result = self._solve(generator, request)
+                digest = _posture_digest(request)
+                cached = self._cached(digest, request)
+                result = cached if cached is not None else generator.solve(request)
                 if "motion" in request and result.get("status") == "solved":
                     result["motion"] = self._motion(generator.system, request, result)
                 text = self._dump_result(result)
+                if cached is None:
+                    self._keep(digest, result, text)
             except RequestError as exc:
                 self.stats["refused"] += 1
                 self.stats[exc.code] += 1
@@ -346,26 +350,29 @@ class PostureService:
                         _truncate(f"internal error: {type(exc).__name__}: {exc}"), "")
             return True, "", f"motion {motion['status']}: {motion['message']}", text
 
-    def _solve(self, generator, request) -> dict:
-        """The posture of the request: solved, or the result of the same request solved before
-        (result_cache_size; a solve is a function of its request, seeds included). Only solved
-        postures are kept: a request refused for want of time gets its own attempt again."""
-        posture = {k: v for k, v in request.items() if k not in ("request_id", "motion")}
-        digest = hashlib.sha256(canonical_json(posture).encode()).hexdigest()
+    def _cached(self, digest, request):
+        """The result solved before for the same request (result_cache_size; a solve is a
+        function of its request, seeds included), with this request's id; None if none."""
         text = self._results.get(digest)
-        if text is not None:
-            self._results.move_to_end(digest)
-            self.stats["result_cache_hits"] += 1
-            result = json.loads(text)
-            result["request_id"] = str(request.get("request_id", ""))
-            return result
-        result = generator.solve(request)
+        if text is None:
+            return None
+        self._results.move_to_end(digest)
+        self.stats["result_cache_hits"] += 1
+        result = json.loads(text)
+        result["request_id"] = str(request.get("request_id", ""))
+        return result
+
+    def _keep(self, digest, result, text):
+        """Remember a solved result by its response's JSON text (made again without the motion,
+        when it has one). Only solved postures are kept: a request refused for want of time
+        gets its own attempt again."""
         if result.get("status") != "solved" or not self.result_cache_size:
-            return result
-        self._results[digest] = self._dump_result(result)
+            return
+        if "motion" in result:
+            text = self._dump_result({k: v for k, v in result.items() if k != "motion"})
+        self._results[digest] = text
         while len(self._results) > self.result_cache_size:
             self._results.popitem(last=False)
-        return result
 
     def _motion_planner(self, system) -> MotionPlanner:
         planner = self._motion_planners.get(system)
@@ -445,6 +452,12 @@ class PostureService:
             path = _first_non_finite(result, "")
             raise RequestError(errors.INTERNAL_ERROR, f"result/{path}",
                                "the solver produced a non-finite number") from None
+
+
+def _posture_digest(request) -> str:
+    """The key of a request's result: the request without its request_id and motion."""
+    posture = {k: v for k, v in request.items() if k not in ("request_id", "motion")}
+    return hashlib.sha256(canonical_json(posture).encode()).hexdigest()
 
 
 def _with_field_prefix(build, prefix):

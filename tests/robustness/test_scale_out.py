@@ -79,7 +79,7 @@ def test_a_childs_motion_is_asked_of_the_generator_that_solved_the_child(ros_cli
         assert response.success and plan_dict["status"] == "goal_reached", response.message
         expected = len(plan_dict["postures"]) - 1   # the plan's transitions: all entered
 
-        def answered():   # request_id -> the generators that published its result
+        def publishers():   # request_id -> the generators that published its result
             out = {}
             for g, topic in topics.items():
                 for m in topic.snapshot():
@@ -88,12 +88,11 @@ def test_a_childs_motion_is_asked_of_the_generator_that_solved_the_child(ros_cli
 
         deadline = time.monotonic() + 30.0   # the results' messages may trail the response
         while True:
-            seen = answered()
-            motions = [r for r in seen if r.startswith(rid + "/") and r.endswith("/motion")]
+            answered = publishers()
+            motions = [r for r in answered if r.startswith(rid + "/") and r.endswith("/motion")]
             if len(motions) >= expected or time.monotonic() > deadline:
                 break
             time.sleep(0.1)
-        answered = seen
         assert len(motions) == expected
         for r in motions:
             assert answered[r] == answered[r[:-len("/motion")]], r
