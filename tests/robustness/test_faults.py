@@ -69,10 +69,14 @@ def solutions(ros_client):
 @pytest.mark.parametrize("fault", ["SIGKILL", "SIGSTOP", "SIGINT"])
 def test_generator_fault_with_a_second_generator(ros_client, nodes, solutions, fault):
     planner_name = f"contact_planner_{fault.lower()}_two"
-    gens, planner = nodes(generators=("posture_generator_victim", "posture_generator_spare"),
+    # names of this case's own: a generator of the case before (killed, stopped) may still be
+    # on the graph for a while under its name
+    victim_name, spare_name = (f"posture_generator_{role}_{fault.lower()}"
+                               for role in ("victim", "spare"))
+    gens, planner = nodes(generators=(victim_name, spare_name),
                           planner=planner_name, planner_overrides=PLANNER_PARAMS)
     victim, spare = gens
-    spare_solutions = solutions("posture_generator_spare")
+    spare_solutions = solutions(spare_name)
     events = _subscribe(ros_client, planner_name)
     rid = f"fault-{fault.lower()}-two"
     call = PlanCall(ros_client, f"/{planner_name}/plan_contacts",
