@@ -37,33 +37,104 @@ SCENARIOS = ["seed_s1_one_platform", "seed_s2_two_platforms", "seed_s3_swapped",
 
 CHILD = r"""
 import json, sys, time
-root, config, scenario, motions, motion_options, strategy = sys.argv[1:7]
+root, config, scenario, motions, motion_options, strategy, generators = sys.argv[1:8]
 for package in ("posture_generator_node", "contact_planner_node"):
     sys.path.insert(0, f"{root}/{package}")
 from posture_generator.service_core import PostureService
 from contact_planner.planning_service import PlanningService
 from contact_planner.core.search import plan
 
-service = PostureService([config], [f"{config}/scenarios"])
 solved = []
 
 class Solver:
+    # the posture service core in this process, cold: its first request builds the models
+    def __init__(self):
+        self.service = PostureService([config], [f"{config}/scenarios"])
+
     def solve_many(self, requests):
         out = []
         for request in requests:
-            ok, code, message, text = service.handle(json.dumps(request))
+            ok, code, message, text = self.service.handle(json.dumps(request))
             assert ok, (code, message)
             out.append(json.loads(text))
             solved.append((request, out[-1]))
         return out
 
+if int(generators):
+    import multiprocessing as mp
+    from collections import deque
+    from multiprocessing.connection import wait
+    from contact_planner.core.solver_interface import repeated_request_id
+
+    def generator(conn):
+        service = PostureService([config], [f"{config}/scenarios"])
+        # warm, as a generator node is after its first plan: models built, OMPL imported
+        system = service._generator_for({"scenario": scenario, "contacts": []}).system
+        service._motion_planner(system)
+        from ompl import base, geometric  # noqa: F401
+        conn.send("ready")
+        while True:
+            ok, code, message, text = service.handle(conn.recv())
+            assert ok, (code, message)
+            conn.send(text)
+
+    class Solver:
+        # N posture service cores in processes of their own, warm, dispatched as the node's
+        # posture client does with one request in flight per generator: the next request to
+        # the free generator used longest ago, a motion request to the one that solved the
+        # request it repeats if that one is free; abandon_if as the client's (an abandoned
+        # request keeps its generator busy until it answers, its answer ignored)
+        def __init__(self):
+            context = mp.get_context("fork")
+            self.conns = []
+            for _ in range(int(generators)):
+                mine, theirs = context.Pipe()
+                context.Process(target=generator, args=(theirs,), daemon=True).start()
+                self.conns.append(mine)
+            for conn in self.conns:
+                assert conn.recv() == "ready"
+            self.solved_at, self.batch = {}, 0
+            self.free, self.busy = list(range(len(self.conns))), {}  # worker -> (batch, index)
+
+        def concurrency(self):
+            return len(self.conns)
+
+        def solve_many(self, requests, abandon_if=None):
+            self.batch += 1
+            results, pending = [None] * len(requests), deque(range(len(requests)))
+            while pending or any(b == self.batch for b, _ in self.busy.values()):
+                while pending and self.free:
+                    index = pending.popleft()
+                    preferred = self.solved_at.get(
+                        repeated_request_id(requests[index]["request_id"]))
+                    worker = preferred if preferred in self.free else self.free[0]
+                    self.free.remove(worker)
+                    self.busy[worker] = (self.batch, index)
+                    self.conns[worker].send(json.dumps(requests[index]))
+                for conn in wait([self.conns[w] for w in self.busy]):
+                    worker = self.conns.index(conn)
+                    batch, index = self.busy.pop(worker)
+                    text = conn.recv()
+                    self.free.append(worker)
+                    if batch != self.batch:
+                        continue   # an abandoned request's answer
+                    results[index] = json.loads(text)
+                    self.solved_at[requests[index]["request_id"]] = worker
+                    if index == 0 and abandon_if is not None and abandon_if(results[0]):
+                        pending.clear()
+                        self.batch += 1   # the others' answers are ignored
+                        break
+            solved.extend((q, r) for q, r in zip(requests, results) if r is not None)
+            return results
+
+solver = Solver()
 planning = PlanningService([config], [f"{config}/scenarios"])
 request = {"scenario": scenario, "strategy": strategy, "motions": motions == "1"}
 if json.loads(motion_options):
     request["motion_options"] = json.loads(motion_options)
 problem = planning.prepare(json.dumps(request))
 started = time.perf_counter()
-result = plan(problem, Solver())
+result = plan(problem, solver)
 wall = time.perf_counter() - started
 kept = {id(p["result"]) for p in result["postures"]}
 motions = []
@@ -85,15 +156,20 @@ print(json.dumps({"wall_s": wall, "status": result["status"], "posture_solve_s":
                   "sequence": [p["contacts"] for p in result["postures"]],
                   "postures_solved": result["statistics"]["postures_solved"],
                   "motions_not_found": result["statistics"].get("motions_not_found", 0),
+                  "speculative_solves": result["statistics"].get("speculative_solves", 0),
+                  "solver_calls": result["statistics"]["solver_calls"],
                   "motions": motions}))
 """
 
 
 def plan_once(tree: str, scenario: str, motions: bool, motion_options: dict,
-              strategy: str = "greedy") -> dict:
+              strategy: str = "greedy", generators: int = 0) -> dict:
     out = subprocess.run([sys.executable, "-c", CHILD, tree, str(CONFIG), scenario,
-                          "1" if motions else "0", json.dumps(motion_options), strategy],
-                         capture_output=True, text=True, check=True, cwd=ROOT)
+                          "1" if motions else "0", json.dumps(motion_options), strategy,
+                          str(generators)],
+                         capture_output=True, text=True, cwd=ROOT)
+    if out.returncode:
+        sys.exit(f"{scenario}: the planning process failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -149,6 +225,9 @@ def main():
     parser.add_argument("--tree-b", help="another checkout, planned with motions in turns")
     parser.add_argument("--motion-options-b", help="motion_options (JSON) of variant B")
     parser.add_argument("--strategy", default="greedy", choices=("greedy", "optimal"))
+    parser.add_argument("--generators", type=int, default=0,
+                        help="posture generators, each a warm process of its own (0: the "
+                             "service core in the plan's process, cold)")
     parser.add_argument("--name", default="motions")
     parser.add_argument("--verbose", action="store_true",
                         help="print every motion's method, time and failed attempts")
@@ -162,7 +241,8 @@ def main():
         runs = {key: [] for key in variants}
         for _ in range(args.runs):
             for key, (tree, motions, options) in variants.items():
-                runs[key].append(plan_once(tree, scenario, motions, options, args.strategy))
+                runs[key].append(plan_once(tree, scenario, motions, options, args.strategy,
+                                           args.generators))
                 last = runs[key][-1]
                 print(f"{scenario} {key:7}: {last['wall_s']:.2f} s, {last['status']}, "
                       f"{last['postures_solved']} postures, "

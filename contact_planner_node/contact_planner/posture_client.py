@@ -137,13 +137,18 @@ class PlanSolver:
         self.faults: list = []
         self._started = time.monotonic()
 
-    def solve_many(self, requests: list) -> list:
-        results = self.shared.solve_many(requests, self.cancelled, self._note_fault)
+    def solve_many(self, requests: list, abandon_if=None) -> list:
+        results = self.shared.solve_many(requests, self.cancelled, self._note_fault, abandon_if)
         for result in results:
             if isinstance(result, dict) and result.get("error_code") and \
                     len(self.refusals) < self.MAX_REFUSALS:
                 self.refusals.append(result["message"])
         return results
+
+    def concurrency(self) -> int:
+        """The generators that can take a request now (the search's speculative expansion,
+        run.py's SearchRun.enter_expanding, needs two)."""
+        return self.shared.concurrency()
 
     def _note_fault(self, service: str, fault: str, request_id: str):
         if len(self.faults) < MAX_FAULTS:
@@ -223,6 +228,12 @@ class ServicePostureSolver:
         names = self.service_names() if names is None else names
         return [name for name in names if self._client(name).service_is_ready()]
 
+    def concurrency(self) -> int:
+        """How many generators are ready and usable (each solves one request at a time)."""
+        now = time.monotonic()
+        return sum(1 for s in self.ready_services(self.service_names(_NAMES_REFRESH_S))
+                   if self._usable(s, now))
+
     def load(self) -> dict:
         """Requests in flight per service (abandoned ones included)."""
         with self._lock:
@@ -236,7 +247,10 @@ class ServicePostureSolver:
     quarantined = suspects  # the name of earlier releases
 
     # ------------------------------------------------------------------ PostureSolver
-    def solve_many(self, requests: list, cancelled=None, note_fault=None) -> list:
+    def solve_many(self, requests: list, cancelled=None, note_fault=None,
+                   abandon_if=None) -> list:
+        """The results in the order of the requests; with ``abandon_if``, as soon as the first
+        request's result makes it true, the others still unanswered are abandoned (None)."""
         requests = list(requests)
         results = [None] * len(requests)
         if not requests:
@@ -330,6 +344,8 @@ class ServicePostureSolver:
                         self._not_busy(service)
                         results[index] = _result_of(requests[index], response)
                         self._remember(ids[index], service)
+                        if index == 0 and abandon_if is not None and abandon_if(results[0]):
+                            return results   # (the calls in flight are abandoned: finally)
                     elif now > call.deadline:
                         del in_flight[index]
                         self._drop(call)

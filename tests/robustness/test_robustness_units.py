@@ -432,6 +432,26 @@ def test_cancel_abandons_the_batch_at_once_and_keeps_the_load_counted():
     assert solver.load()["/a"] == 1
 
 
+def test_abandon_if_ends_the_batch_on_the_first_result_and_keeps_the_load_counted():
+    """A speculative batch (run.py, SearchRun.enter_expanding): once the first request's result
+    says the others are not wanted, the batch returns at once, None for the request in flight
+    (abandoned: its generator's load counted until it answers) and for the one not sent."""
+    node = _FakeNode(["/a", "/b"], behaviour={"/b": "silent"})
+    solver = _solver(node, call_timeout_s=30.0, health_timeout_s=30.0)
+    assert solver.concurrency() == 2
+    started = time.monotonic()
+    results = solver.solve_many(_requests(3), abandon_if=lambda result: result["by"] == "/a")
+    assert time.monotonic() - started < 5.0   # not the call timeout
+    assert results[0]["by"] == "/a" and results[1:] == [None, None]
+    assert [problem["request_id"] for _, problem in node.sent] == ["r/0", "r/1"]
+    assert solver.load() == {"/a": 0, "/b": 1}
+    assert solver.abandoned == 1
+    # a result that does not abandon: the whole batch
+    node.behaviour["/b"] = "answer"
+    results = solver.solve_many(_requests(2, "u"), abandon_if=lambda result: False)
+    assert [r["request_id"] for r in results] == ["u/0", "u/1"]
+
+
 def _request_text(problem):
     from contact_planning_interfaces.srv import SolvePosture
     request = SolvePosture.Request()

@@ -63,7 +63,8 @@ def test_a_generator_joining_during_a_plan_is_used(ros_client, nodes, ros_log_di
 def test_a_childs_motion_is_asked_of_the_generator_that_solved_the_child(ros_client, nodes):
     """Lazy motions over two generators: the planner asks for an entered child's motion with the
     child's request again (request_id + "/motion"), and sends it to the generator that solved
-    the child (whose result cache has the posture), not to the less loaded one; the plan's
+    the child (whose result cache has the posture), not to the less loaded one, in the batch
+    of that child's own children (the other generator solves them meanwhile); the plan's
     every transition has its motion."""
     names = ("posture_generator_lazy1", "posture_generator_lazy2")
     name = "contact_planner_lazy"
@@ -100,6 +101,12 @@ def test_a_childs_motion_is_asked_of_the_generator_that_solved_the_child(ros_cli
         assert {g for r in postures for g in answered[r]} == set(names)   # both solved some
         for entry in plan_dict["postures"][1:]:
             assert entry["result"]["motion"]["status"] == "found", entry["contacts"]
+        # one call per motion and one per expansion (and the root's) with one generator; here
+        # the motions of the expanded children share their expansion's call
+        stats = plan_dict["statistics"]
+        expanded_children = stats["nodes_expanded"] - 1
+        assert stats["solver_calls"] == 1 + stats["nodes_expanded"] + expected - expanded_children
+        assert stats["speculative_solves"] == 0
     finally:
         for topic in topics.values():
             ros_client.unsubscribe(topic)

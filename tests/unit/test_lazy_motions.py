@@ -8,6 +8,7 @@ found, unless the (parent, child) transition is in ``blocked``.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -17,6 +18,7 @@ from test_search import (S1, S3, FakeSolver, P, arm_contacts, brute_force, feasi
                          make_problem)
 
 from contact_planner.core import adjacent_postures, plan
+from contact_planner.core.solver_interface import repeated_request_id
 
 
 class MotionFake(FakeSolver):
@@ -27,20 +29,59 @@ class MotionFake(FakeSolver):
     def _solve(self, request):
         result = super()._solve(request)
         if "motion" in request and result["status"] == "solved":
-            parent = P(c["id"] for c in request["motion"]["from"]["contacts"])
-            found = (parent, P(request["contacts"])) not in self.blocked
-            result["motion"] = {"status": "found" if found else "not_found",
-                                "message": "fake" if found else "no motion found: a wall",
-                                "compute_time_s": 0.5}
+            self._add_motion(request, result)
         return result
+
+    def _add_motion(self, request, result):
+        parent = P(c["id"] for c in request["motion"]["from"]["contacts"])
+        found = (parent, P(request["contacts"])) not in self.blocked
+        result["motion"] = {"status": "found" if found else "not_found",
+                            "message": "fake" if found else "no motion found: a wall",
+                            "compute_time_s": 0.5}
 
     def motion_requests(self):
         return [r for call in self.calls for r in call if "motion" in r]
 
 
-def run(table, init, final, strategy="greedy", blocked=(), contacts=None, **kw):
+class GeneratorsFake(MotionFake):
+    """As the node's solver with ``generators`` posture generators (its concurrency()), each
+    with its result cache: a motion request gets the posture solved for the request it
+    repeats (unless ``forget``: the generator asked has not got it, and solves it again)."""
+
+    def __init__(self, table, blocked=(), generators=2, forget=False):
+        super().__init__(table, blocked)
+        self.generators, self.forget = generators, forget
+        self.solved = {}
+        self.abandoned = 0
+
+    def concurrency(self):
+        return self.generators
+
+    def solve_many(self, requests, abandon_if=None):
+        """As the node's: the first request answered first; when its result makes abandon_if
+        true, the others are left unanswered (None)."""
+        self.calls.append(requests)
+        first = self._solve(requests[0])
+        if abandon_if is not None and abandon_if(first):
+            self.abandoned += len(requests) - 1
+            return [first] + [None] * (len(requests) - 1)
+        return [first] + [self._solve(r) for r in requests[1:]]
+
+    def _solve(self, request):
+        repeated = repeated_request_id(request["request_id"])
+        if repeated in self.solved and not self.forget:
+            result = copy.deepcopy(self.solved[repeated])
+            result["request_id"] = request["request_id"]
+            self._add_motion(request, result)
+            return result
+        result = super()._solve(request)
+        self.solved[request["request_id"]] = result
+        return result
+
+
+def run(table, init, final, strategy="greedy", blocked=(), contacts=None, solver=None, **kw):
     problem = make_problem(contacts or arm_contacts(4), init, final, strategy, motions=True, **kw)
-    solver, events = MotionFake(table, blocked), []
+    solver, events = solver or MotionFake(table, blocked), []
     return plan(problem, solver, events.append), solver, events
 
 
@@ -162,3 +203,92 @@ def test_property_lazy_motions_keep_both_searches_complete_and_optimal_optimal(g
         assert_every_transition_has_its_motion(out)
         if strategy == "optimal":
             assert out["postures"][-1]["cumulative_cost"] == pytest.approx(best)
+
+
+# --- two generators: an entered child's children solved while its motion is planned --------
+
+def solve_batches(solver):
+    """Per solve_many call: its motion requests' contacts, and its postures' contacts."""
+    return [([r["contacts"] for r in call if r["request_id"].endswith("/motion")],
+             [r["contacts"] for r in call if not r["request_id"].endswith("/motion")])
+            for call in solver.calls]
+
+
+def outcome(out):
+    stats = out["statistics"]
+    return (out["status"], sequence(out), stats["postures_solved"], stats["nodes_expanded"],
+            stats["motions_not_found"], stats["feasible"], stats["infeasible"])
+
+
+def test_two_generators_solve_a_childs_children_while_its_motion_is_planned():
+    """S3's graph, greedy: entering {C1,C4}, the search sends its motion request and its
+    children in one batch; the plan, its statistics and its events' order are those of one
+    generator, in fewer solver calls."""
+    one, one_solver, one_events = run(S3, ["C1"], ["C4"], solver=GeneratorsFake(S3, generators=1))
+    two, two_solver, two_events = run(S3, ["C1"], ["C4"], solver=GeneratorsFake(S3))
+    assert outcome(two) == outcome(one) and two["status"] == "goal_reached"
+    assert_every_transition_has_its_motion(two)
+    assert solve_batches(two_solver)[2] == ([["C1", "C4"]], [["C1", "C2", "C4"],
+                                                              ["C1", "C3", "C4"], ["C4"]])
+    assert len(two_solver.calls) < len(one_solver.calls)
+    assert two["statistics"]["speculative_solves"] == 0
+    kinds = lambda events: [(e["kind"], e.get("contacts")) for e in events]  # noqa: E731
+    assert kinds(two_events) == kinds(one_events)
+    # the children of the entered node start from the posture the motion reaches
+    entered = two["postures"][1]["result"]
+    child = next(r for r in two_solver.requests if r["contacts"] == ["C4"]
+                 and not r["request_id"].endswith("/motion"))
+    assert child["fixed_locations"]["C4"] == next(
+        c["location"] for c in entered["contacts"] if c["id"] == "C4")
+
+
+def test_two_generators_drop_the_children_of_a_child_without_a_motion():
+    """{C1} -> {C1,C4} blocked: the children sent with its motion are abandoned when the
+    motion is refused (counted as speculative_solves, not as postures_solved) and the search
+    goes round as with one generator; request ids stay unique."""
+    blocked = [(["C1"], ["C1", "C4"])]
+    one, _, _ = run(S3, ["C1"], ["C4"], solver=GeneratorsFake(S3, blocked, generators=1))
+    two, solver, events = run(S3, ["C1"], ["C4"], solver=GeneratorsFake(S3, blocked))
+    assert outcome(two) == outcome(one)
+    assert sequence(two)[1] == ["C1", "C2"]
+    assert two["statistics"]["speculative_solves"] == 3   # {C4}, {C1,C2,C4}, {C1,C3,C4}
+    assert solver.abandoned == 3   # the motion's refusal ended the batch
+    assert all(e["contacts"] != ["C1", "C4"] for e in events if e["kind"] == "node_expanded")
+    assert not any(e["kind"] == "child_solved" and e["parent"] == ["C1", "C4"] for e in events)
+    ids = [r["request_id"] for r in solver.requests]
+    assert len(ids) == len(set(ids))
+
+
+def test_two_generators_solve_the_children_again_when_the_motion_moved_the_posture():
+    """A motion request that reaches a generator without the child in its cache gets another
+    posture of it: the children solved beside it (from the first posture) are dropped, and
+    the node is expanded again from the posture the motion reaches."""
+    two, solver, _ = run(S3, ["C1"], ["C4"], solver=GeneratorsFake(S3, forget=True))
+    assert two["status"] == "goal_reached" and sequence(two) == [["C1"], ["C1", "C4"], ["C4"]]
+    assert two["statistics"]["speculative_solves"] == 3
+    entered = two["postures"][1]["result"]
+    location = next(c["location"] for c in entered["contacts"] if c["id"] == "C4")
+    last = [r for r in solver.requests if r["contacts"] == ["C4"]
+            and not r["request_id"].endswith("/motion")][-1]
+    assert last["fixed_locations"]["C4"] == location
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(graphs_with_blocked_motions())
+def test_property_two_generators_search_as_one(graph):
+    """On random graphs with random transitions without a motion, two generators (children
+    solved beside their parent's motion) give greedy's plan and statistics with one, and
+    optimal's status and cost (the cheapest over the transitions with a motion)."""
+    contacts, table, init, final, n_min, step, blocked = graph
+    for strategy in ("greedy", "optimal"):
+        outs = [run(table, sorted(init), sorted(final), strategy, contacts=contacts,
+                    n_min=n_min, contact_change=step,
+                    solver=GeneratorsFake(table, blocked, generators=generators))[0]
+                for generators in (1, 2)]
+        if strategy == "greedy":
+            assert outcome(outs[1]) == outcome(outs[0])
+        else:
+            assert outs[1]["status"] == outs[0]["status"], outs[1]["message"]
+            if outs[0]["status"] == "goal_reached":
+                assert outs[1]["postures"][-1]["cumulative_cost"] == pytest.approx(
+                    outs[0]["postures"][-1]["cumulative_cost"])

@@ -131,7 +131,8 @@ def check_plan_shape(out, problem, solver):
     assert set(out["statistics"]) == {"nodes_expanded", "postures_solved", "feasible",
                                       "infeasible", "backtracks", "wall_time_s",
                                       "peak_stored_nodes", "solver_calls", "refused", "retried",
-                                      "retried_solved", "motions_not_found", "target_solves"}
+                                      "retried_solved", "motions_not_found", "target_solves",
+                                      "speculative_solves"}
     st_ = out["statistics"]
     assert st_["postures_solved"] == len(solver.requests) == (
         st_["feasible"] + st_["infeasible"] + st_["target_solves"])

@@ -16,7 +16,9 @@ descending elsewhere first.
 
 Lazy motions (run.py, SearchRun.enter): a child's motion from its parent is planned when the
 search descends into it or takes it as the goal; a child without one is passed over like a
-visited one (and retried before no_plan).
+visited one (and retried before no_plan). With two generators or more, the child's own children
+are solved while its motion is planned (SearchRun.enter_expanding): the same search, in less
+time.
 
 Children refused without a proof (run.py) are solved again, with the problem's retry options,
 once every level is exhausted and before the search answers no_plan; the unvisited ones that
@@ -45,10 +47,10 @@ def search_greedy(run: SearchRun, root: Node) -> None:
         run.reached(root)
     visited = {root.key}
     stack: list[_Level] = []
-    current = root
+    current, evaluated = root, None
     while True:
-        children = run.children_of(current, lambda key: key in visited)
-        evaluated = run.expand(current, children)
+        if evaluated is None:   # (else solved with current's motion: SearchRun.enter_expanding)
+            evaluated = run.expand(current, run.children_of(current, lambda key: key in visited))
         nodes = [run.add_node(ev, current) for ev in evaluated if ev.feasible]
         _reach_first(run, sorted((n for n in nodes if run.is_goal(n)), key=run.greedy_order))
         stack.append(_Level(current, deque(sorted(nodes, key=run.greedy_order))))
@@ -60,14 +62,16 @@ def search_greedy(run: SearchRun, root: Node) -> None:
             if not stack:
                 run.no_plan(f"every reachable posture was explored ({len(visited)} visited)")
             level = stack[-1]
-            nxt = None
+            nxt, evaluated = None, None
             while level.remaining:
                 candidate = level.remaining.popleft()
-                if candidate.key in visited or not run.enter(candidate):
-                    store.release(candidate)
-                    continue
-                nxt = candidate
-                break
+                if candidate.key not in visited:
+                    entered, evaluated = run.enter_expanding(
+                        candidate, lambda key: key in visited or key == candidate.key)
+                    if entered:
+                        nxt = candidate
+                        break
+                store.release(candidate)
             if nxt is not None:
                 visited.add(nxt.key)
                 current = nxt

@@ -25,7 +25,10 @@ popped, before the goal test; a node without one is dropped (lazy edge evaluatio
 removed, the posture may still be reached from another parent). A frontier node that keeps
 another path out (a child not solved or not stored because it waits there more cheaply) has its
 motion checked then, and leaves the frontier without one; so the plan is the cheapest among the
-paths whose every transition has a motion.
+paths whose every transition has a motion. With two generators or more, a popped node that is not
+a goal has its children solved while its motion is planned (SearchRun.enter_expanding; the
+frontier nodes that keep some of them out have their motions checked before that batch rather
+than after it).
 
 Children refused without a proof (run.py) are solved again, with the problem's retry options,
 when the frontier runs empty and before the search answers no_plan; those that come back feasible
@@ -88,14 +91,22 @@ def search_optimal(run: SearchRun, root: Node) -> None:
             if node is None or open_best.get(node.key) != node_id:
                 continue  # superseded by a cheaper node of the same posture
             del open_best[node.key]
-            if not run.enter(node):   # no motion from its parent: another path may reach it
+            # (node's cost as it stands when the children are chosen: after its motion, if the
+            # posture was solved again then)
+            excluded = lambda key, n=node: cannot_improve(key, n.cost)  # noqa: E731
+            if run.is_goal(node):   # (its children are not wanted: no speculative expansion)
+                entered, evaluated = run.enter(node), None
+            else:
+                entered, evaluated = run.enter_expanding(node, excluded)
+            if not entered:   # no motion from its parent: another path may reach it
                 store.release(node)
                 continue
             if run.is_goal(node):
                 run.reached(node)
             closed.add(node.key)
-            children = run.children_of(node, lambda key, g=node.cost: cannot_improve(key, g))
-            for ev in run.expand(node, children):
+            if evaluated is None:
+                evaluated = run.expand(node, run.children_of(node, excluded))
+            for ev in evaluated:
                 if ev.feasible:
                     push(node, ev)
             store.release(node)

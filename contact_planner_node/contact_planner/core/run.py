@@ -34,7 +34,7 @@ from .problem import PlanningProblem
 from .requests import (build_child_request, build_request, build_root_request,
                        fixed_locations_from, initial_guess_from, locations_by_id)
 from .solver_interface import (MOTION_REQUEST_SUFFIX, PROVEN, RETRYABLE, Cancelled,
-                               PostureSolver, SolverUnavailable, is_feasible)
+                               PostureSolver, SolverUnavailable, concurrency, is_feasible)
 from .tree import Node, NodeStore, node_key
 
 # a contact is at its target when its location is within these of the target's (m, m, rad)
@@ -60,7 +60,8 @@ def empty_statistics() -> dict:
             "backtracks": 0, "wall_time_s": 0.0, "peak_stored_nodes": 0, "solver_calls": 0,
             "refused": {"unreachable": 0, "infeasible": 0, "not_found": 0, "time_limit": 0,
                         "other": 0},
-            "retried": 0, "retried_solved": 0, "motions_not_found": 0, "target_solves": 0}
+            "retried": 0, "retried_solved": 0, "motions_not_found": 0, "target_solves": 0,
+            "speculative_solves": 0}
 
 
 class Stop(Exception):
@@ -181,14 +182,17 @@ class SearchRun:
         return options
 
     def _request_id(self, offset: int) -> str:
-        return f"{self.problem.request_id}/{self.stats['postures_solved'] + offset}"
+        solved = self.stats["postures_solved"] + self.stats["speculative_solves"]
+        return f"{self.problem.request_id}/{solved + offset}"
 
     # ------------------------------------------------------------------ solving
-    def _solve(self, requests: list, postures: bool = True) -> list:
-        """postures False: the requests ask for motions of postures solved before."""
+    def _solve(self, requests: list, postures: bool = True, abandon_if=None) -> list:
+        """postures False: the requests ask for motions of postures solved before (or are
+        counted by the caller). abandon_if: see solver_interface.PostureSolver."""
         self.stats["solver_calls"] += 1
         try:
-            results = self.solver.solve_many(requests)
+            results = self.solver.solve_many(requests) if abandon_if is None else \
+                self.solver.solve_many(requests, abandon_if=abandon_if)
         except Cancelled:
             # the batch is abandoned: its postures are not counted as solved
             self.emit("cancelled")
@@ -374,8 +378,9 @@ class SearchRun:
         pull = self.heuristic(node.posture) + 2 * self.problem.weights.contact_change * misplaced
         return (node.metric + pull, posture_key(node.posture), -len(node.placed))
 
-    def expand(self, node: Node, children: list) -> list:
-        """Check budgets, emit node_expanded, solve all children in ONE solve_many call."""
+    def expand(self, node: Node, children: list, solved: Optional[tuple] = None) -> list:
+        """Check budgets, emit node_expanded, solve all children in ONE solve_many call (or
+        take `solved`, their (requests, results, batch time) from enter_expanding)."""
         self.check_expansion()
         self.check_batch(len(children))
         self.stats["nodes_expanded"] += 1
@@ -383,14 +388,17 @@ class SearchRun:
                   cumulative_cost=node.cost, n_children=len(children))
         if not children:
             return []
-        options = self._options()
-        requests = [self._child_request(node, c, options, i) for i, c in enumerate(children)]
-        t = self.elapsed()
-        # Lazy motions: the postures now, the motion of a child when the search enters it
-        # (enter): most solved children are never entered, and their motions cost as much as
-        # their postures.
-        results = self._solve([_without_motion(r) for r in requests])
-        batch_time = self.elapsed() - t
+        if solved is None:
+            requests = self._children_requests(node, children)
+            t = self.elapsed()
+            # Lazy motions: the postures now, the motion of a child when the search enters it
+            # (enter): most solved children are never entered, and their motions cost as much
+            # as their postures.
+            results = self._solve([_without_motion(r) for r in requests])
+            batch_time = self.elapsed() - t
+        else:
+            requests, results, batch_time = solved
+            self.stats["postures_solved"] += len(requests)
         evaluated = [self._evaluate(c.adjacent, r, node, batch_time, target=c.target)
                      for c, r in zip(children, results)]
         for ev, request in zip(evaluated, requests):
@@ -447,6 +455,10 @@ class SearchRun:
             for r in waiting:
                 self.store.unhold(r.parent)
 
+    def _children_requests(self, node: Node, children: list) -> list:
+        options = self._options()
+        return [self._child_request(node, c, options, i) for i, c in enumerate(children)]
+
     def enter(self, node: Node) -> bool:
         """Whether the search may enter ``node`` (descend into it, or take it as the goal): its
         motion from the parent, asked for now if its posture was solved without (lazy motions,
@@ -457,20 +469,71 @@ class SearchRun:
         search answers no_plan (retry_options)."""
         if node.no_motion:
             return False
-        request, node.motion_request = node.motion_request, None
-        if request is None:
+        if node.motion_request is None:
             return True
         self.check_batch(0)
-        parent = self.store.get(node.parent)
         t = self.elapsed()
-        motion_id = request["request_id"] + MOTION_REQUEST_SUFFIX
-        (result,) = self._solve([dict(request, request_id=motion_id)], postures=False)
+        (result,) = self._solve([self._take_motion_request(node)], postures=False)
+        return self._entered(node, result, t)
+
+    def enter_expanding(self, node: Node, exclude: Callable[[tuple], bool]) -> tuple:
+        """enter(node), and when its motion is still to be planned and the solver solves two
+        requests at once or more (two generators: solver_interface.concurrency), node's
+        expansion (its children, ``exclude`` as children_of's) solved in the same batch: the
+        motion is planned on one generator while the children's postures are solved on the
+        others, instead of one after the other. Returns (entered, the children's evaluations
+        as expand gives them, or None: expand the node as usual). The search is the same as
+        with enter then expand: the batch is sent only when the expansion fits the budgets,
+        and its children are kept only if the node is entered from the very posture they
+        were built from; a motion not found ends the batch at once (its children abandoned).
+        Children asked for nothing (the node not entered after all, or its posture solved
+        again elsewhere) count in statistics.speculative_solves, not in postures_solved."""
+        if node.no_motion or node.motion_request is None or concurrency(self.solver) < 2:
+            return self.enter(node), None
+        children = self.children_of(node, exclude)
+        if not children or not self._expansion_fits(len(children)):
+            return self.enter(node), None
+        self.check_batch(0)
+        base = node.result
+        requests = self._children_requests(node, children)
+        t = self.elapsed()
+        # the batch ends as soon as the motion is known not to be found: its children are not
+        # wanted then (the solver abandons them)
+        refused = lambda result: self._motion_verdict(result)[0] is not None  # noqa: E731
+        results = self._solve([self._take_motion_request(node)]
+                              + [_without_motion(r) for r in requests], postures=False,
+                              abandon_if=refused)
+        batch_time = self.elapsed() - t
+        if not self._entered(node, results[0], t):
+            self.stats["speculative_solves"] += len(requests)
+            return False, None
+        if not _same_posture(base, node.result):
+            self.stats["speculative_solves"] += len(requests)
+            return True, None
+        return True, self.expand(node, children, (requests, results[1:], batch_time))
+
+    def _expansion_fits(self, n_requests: int) -> bool:
+        """Whether expanding a node now, with n_requests children, stays within the node and
+        posture budgets (check_expansion and check_batch would let it through)."""
+        budgets = self.problem.budgets
+        return ((budgets.max_nodes is None or self.stats["nodes_expanded"] < budgets.max_nodes)
+                and (budgets.max_postures is None
+                     or self.stats["postures_solved"] + n_requests <= budgets.max_postures))
+
+    def _take_motion_request(self, node: Node) -> dict:
+        """The child's request again, to ask for its motion (once: the node forgets it)."""
+        request, node.motion_request = node.motion_request, None
+        return dict(request, request_id=request["request_id"] + MOTION_REQUEST_SUFFIX)
+
+    def _entered(self, node: Node, result, started: float) -> bool:
+        """Whether node's motion request's result lets the search enter it (see enter)."""
+        parent = self.store.get(node.parent)
         reason, value = self._motion_verdict(result)
         motion = result.get("motion") if isinstance(result, dict) else None
         self.emit("motion_planned", contacts=node.contacts, parent=parent.contacts,
                   status="not_found" if reason else "found",
                   compute_time_s=float((motion or {}).get("compute_time_s",
-                                                          self.elapsed() - t)),
+                                                          self.elapsed() - started)),
                   **({"reason": reason} if reason else {}))
         if reason is None:
             # the posture solved for the request: the same, unless another generator (without
@@ -571,6 +634,13 @@ def _near(location: dict, target: dict) -> bool:
 
 def _fmt(p) -> str:
     return "{" + ", ".join(posture_key(p)) + "}"
+
+
+def _same_posture(a: dict, b: dict) -> bool:
+    """Whether two results of a child give its children the same requests (the contacts'
+    locations and the joints and bases that build_child_request takes from a parent)."""
+    return locations_by_id(a) == locations_by_id(b) and \
+        initial_guess_from(a) == initial_guess_from(b)
 
 
 def _without_motion(request: dict) -> dict:

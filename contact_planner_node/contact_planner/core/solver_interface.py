@@ -48,6 +48,24 @@ class PostureSolver(Protocol):
         """Solve every posture request (possibly concurrently); results in the same order."""
         ...
 
+    # Optional: ``concurrency() -> int``, how many requests it solves at once now (the node's:
+    # the generators ready). With two or more, the search sends an entered child's motion
+    # request and the child's expansion in one batch (run.py, SearchRun.enter_expanding), as
+    # ``solve_many(requests, abandon_if=f)``: a solver with ``concurrency`` takes that keyword
+    # and, when the first request's result makes ``f(result)`` true (the motion is not found),
+    # returns at once, None for the requests it leaves unanswered (not sent, or abandoned).
+
+
+def concurrency(solver) -> int:
+    """How many requests ``solver`` solves at once: its ``concurrency()``, 1 without one."""
+    method = getattr(solver, "concurrency", None)
+    if method is None:
+        return 1
+    try:
+        return max(1, int(method()))
+    except (TypeError, ValueError):
+        return 1
+
 
 def is_feasible(result) -> bool:
     return isinstance(result, dict) and result.get("status") == SOLVED
