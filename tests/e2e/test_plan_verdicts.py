@@ -100,16 +100,17 @@ def test_s2_with_a_20_kg_stick_plans_the_seven_postures(ros_client, events):
 def test_children_a_small_budget_refuses_are_retried_and_the_plan_found(ros_client, events):
     """With 3 feasibility iterations every posture is refused at first (not_found: a budget,
     not a proof); each is solved again with retry_options before the search gives up, so S1's
-    hand-over is still found, and the retried postures verify. (Postures only: from the retried
-    {C1,C2}, C2's approach along the normal could not keep C1 held, motion_not_found: no
-    projection converged, a joint limit or the arm's reach. A retry does not look for postures
-    with room for their approach; README, "Motions".)"""
+    hand-over is still found, with its motions, and the retried postures verify. (Until the
+    approach's waypoints could move every dof where the pad's arm alone cannot hold the
+    contacts, motion_not_found: from the retried {C1,C2}, C2's approach along the normal could
+    not keep C1 held.)"""
     result, mine = plan(ros_client, events, {
-        "scenario": "seed_s1_one_platform", "strategy": "greedy", "motions": False,
+        "scenario": "seed_s1_one_platform", "strategy": "greedy",
         "solver_options": {"max_iterations": 3}, "request_id": "verdicts-retry",
         "budgets": {"time_limit_s": 600.0}})
     assert result["status"] == "goal_reached", result["message"]
     assert sequence(result) == [["C1"], ["C1", "C2"], ["C2"]]
+    assert all(p["result"]["motion"]["status"] == "found" for p in result["postures"][1:])
     assert_verified(result)
     stats = result["statistics"]
     assert stats["retried"] >= 1 and stats["retried_solved"] >= 1

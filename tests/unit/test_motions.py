@@ -386,17 +386,32 @@ def _motion_between(data_file, name, options):
 
 
 def test_an_approach_that_cannot_be_done_refuses_the_transition_before_any_main_segment():
-    """S1's first {C1} -> {C1,C2} child (tests/unit/data): the C2 pad's approach cannot be
-    followed whatever path the main segment takes (it ends at the approach's start exactly), so
-    the transition is refused once the approach fails, before the direct variants and OMPL's
-    three searches (which took a second at c4526eb to fail at the same approach)."""
+    """S1's first {C1} -> {C1,C2} child (tests/unit/data) with a 3 m approach: the C2 pad cannot
+    be backed off that far (the stick would go through the floor), whatever path the main
+    segment takes (it ends at the approach's start exactly), so the transition is refused once
+    the approach fails, before the direct variants and OMPL's three searches."""
     from posture_generator.motion import MotionOptions
-    motion, _, _ = _motion_between("s1_approach_out_of_reach.json", "seed_s1_one_platform",
-                                   MotionOptions())
+    motion, _, _ = _motion_between("s1_approach_wrist_at_its_limit.json", "seed_s1_one_platform",
+                                   MotionOptions(approach_distance=3.0))
     assert motion["status"] == "not_found"
     assert [a["method"] for a in motion["attempts"]] == ["direct"]
     assert motion["attempts"][0]["message"].startswith("approach:")
     assert not any(stage.startswith(("direct", "sampling")) for stage in motion["profile"]["stages"])
+
+
+def test_an_approach_the_pads_arm_alone_cannot_follow_moves_every_dof_where_it_must():
+    """The same child with the default 5 cm approach: halfway along it the C2 arm's wrist is at
+    its joint limit, and that arm alone cannot keep the pad on the normal (the projection stalls
+    0.3 mm off; refused until 2026-12, the child was then solved again and its motion sampled);
+    those waypoints move every dof (the other arm carries the stick along), the direct path
+    does it, and the verifier accepts the motion."""
+    from posture_generator.motion import MotionOptions
+    motion, data, scenario = _motion_between("s1_approach_wrist_at_its_limit.json",
+                                             "seed_s1_one_platform", MotionOptions(sampling=False))
+    assert motion["status"] == "found" and motion["method"] == "direct", motion["attempts"]
+    phases = [w["phase"] for w in motion["waypoints"]]
+    assert phases[-1] == "approach" and phases.count("approach") >= 3
+    assert not verify_motion(motion, data["parent"], data["child"], scenario, [CONFIG])
 
 
 def test_a_transfer_whose_straight_paths_hit_the_object_comes_in_from_farther_out():

@@ -46,7 +46,8 @@ class Rules:
     locations: dict                    # id -> location of every contact involved
     lifted: object = None              # Contact lifted along the segment (approach/retreat)
     lift: tuple = (0.0, 0.0)           # its height at s = 0 and at s = 1
-    movable: np.ndarray | None = None  # tangent dofs allowed to move (None: all)
+    movable: np.ndarray | None = None  # tangent dofs a waypoint moves (None: all; all too
+                                       # where these cannot hold the contacts: waypoint)
     pairs: list = field(default_factory=list)
     load: tuple = ()                   # contact ids carrying the load at 0 < s <= 1
     load_at_start: tuple | None = None  # ... at s = 0 (None: as load)
@@ -112,6 +113,11 @@ class SegmentBuilder:
         held = rules.constraints(self.system, s)
         with profile.part("projection"):
             q, frames = self.projector.project(guess, held, rules.movable, rules.stiffness)
+            if q is None and rules.movable is not None:
+                # the pad's side alone cannot hold the contacts here (S1's approach: a wrist
+                # joint at its limit leaves the arm one dof short halfway): every dof, as
+                # MotionPlanner._lifted falls back to for the lift's end
+                q, frames = self.projector.project(guess, held, None, rules.stiffness)
         if q is None:
             raise SegmentFailed(f"{rules.phase}: the held contacts cannot be kept at "
                                 f"{100 * s:.0f} % of the way (no projection converged: a joint "
