@@ -14,8 +14,17 @@ force LPs solved). Goal (issue 16): motions add at most 50 % to a plan's time; 1
 thesis scenarios' transitions are found.
 
     python bench/bench_motions.py [--scenarios s1,s2,...] [--runs 3] [--strategy greedy]
+        [--generators 2]                   # generator processes (0: in the plan's process)
         [--tree DIR]                       # the checkout to measure (default: this one)
         [--tree-b DIR] [--motion-options-b JSON] [--name motions_ab]
+
+The posture generators are warm processes of their own (models built, OMPL imported, as a
+generator node is after its first plan), as many as --generators, dispatched as the node's
+posture client does (one request in flight per generator, a motion request to the generator
+that solved the child it repeats); with two, an entered child's motion is planned beside its
+children's postures (run.py, SearchRun.enter_expanding). --generators 0: the service core in
+the plan's process, cold (its first request builds the models), as this benchmark measured
+before 2026-12-24.
 
 With --tree-b or --motion-options-b, a third variant (B: another checkout, or other
 motion_options) is planned with motions in the same turns, and its plan time is compared with
@@ -225,9 +234,10 @@ def main():
     parser.add_argument("--tree-b", help="another checkout, planned with motions in turns")
     parser.add_argument("--motion-options-b", help="motion_options (JSON) of variant B")
     parser.add_argument("--strategy", default="greedy", choices=("greedy", "optimal"))
-    parser.add_argument("--generators", type=int, default=0,
-                        help="posture generators, each a warm process of its own (0: the "
-                             "service core in the plan's process, cold)")
+    parser.add_argument("--generators", type=int, default=2,
+                        help="posture generators, each a warm process of its own (default 2, as "
+                             "the launch file and the demo start; 0: the service core in the "
+                             "plan's process, cold)")
     parser.add_argument("--name", default="motions")
     parser.add_argument("--verbose", action="store_true",
                         help="print every motion's method, time and failed attempts")

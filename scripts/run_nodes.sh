@@ -4,7 +4,7 @@
 # ros2_ws/install/lib/<pkg>/ that `ros2 run` and `ros2 launch` start) and parameter files, until
 # Ctrl-C (SIGINT/SIGTERM stop every node cleanly; the planner finishes its bags).
 #
-#   bash scripts/run_nodes.sh [num_generators]        # default 1
+#   bash scripts/run_nodes.sh [num_generators]        # default 2
 #
 # Extra generators are named posture_generator_2, _3, ... and serve /posture_generator_<i>/...;
 # they read a copy of config/params/posture_generator.yaml keyed by their name.
@@ -15,7 +15,7 @@ bash "$ROOT/scripts/setup.sh" >/dev/null
 source "$ROOT/env.sh"
 cd "$ROOT"
 
-count="${1:-1}"
+count="${1:-2}"
 case "$count" in
   ''|*[!0-9]*|0) echo "run_nodes: the number of generators must be a positive integer, not '$count'" >&2; exit 2 ;;
 esac

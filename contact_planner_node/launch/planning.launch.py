@@ -12,7 +12,8 @@ planner finds them by type (unless the params file lists posture_services).
 
 Arguments and what they set (ARGUMENTS below is the machine-readable form of this table;
 tests/integration/test_ros_usage.py checks it against the parameters the nodes declare):
-  num_generators  how many posture generator nodes are started (default 1); launch-only
+  num_generators  how many posture generator nodes are started (default 2: a child's motion is
+                  planned on one while the other solves the next postures); launch-only
   scenario_dirs   comma-separated scenario directories: the `scenario_dirs` parameter of every
                   node (default: empty = the params files' value)
   recording_dir   where the planner writes its MCAP bags: its `recording_dir` parameter
@@ -27,7 +28,7 @@ Every other parameter comes from the params files: edit them, or pass config_dir
 Run it in the shell of `source env.sh` (which sources ros2_ws/install/local_setup.bash: the
 console scripts need it). Without `ros2 launch` (no launch_ros, e.g. the PyPI wheels), the same
 processes (what scripts/run_nodes.sh starts; tests/support/launch_file.py reads this file's
-process list as launch does), one generator:
+process list as launch does), here with one generator:
     source env.sh
     ros2_ws/install/lib/posture_generator/posture_generator_node --ros-args \
         --params-file config/params/posture_generator.yaml &
@@ -118,7 +119,7 @@ def _nodes(context, *args, **kwargs):
 
 def generate_launch_description():
     return LaunchDescription([
-        DeclareLaunchArgument("num_generators", default_value="1",
+        DeclareLaunchArgument("num_generators", default_value="2",
                               description="Number of posture generator nodes."),
         DeclareLaunchArgument("scenario_dirs", default_value="",
                               description="Comma-separated scenario directories (the nodes' "

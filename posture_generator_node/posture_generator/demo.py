@@ -1,7 +1,7 @@
 """The demo (scripts/demo.sh): both nodes in their own processes, one plan, shown as it runs.
 
     python -m posture_generator.demo [--scenario seed_s2_two_platforms] [--strategy greedy]
-                                     [--generators 1] [--time-limit 300]
+                                     [--generators 2] [--time-limit 300]
 
 Starts the posture generator(s) and the contact planner as separate processes (python -m ...,
 with the parameter files of config/params/), on a DDS domain of their own (ROS_DOMAIN_ID unless
@@ -191,8 +191,10 @@ def parse_args(argv):
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="seed_s2_two_platforms")
     parser.add_argument("--strategy", choices=("greedy", "optimal"), default="greedy")
-    parser.add_argument("--generators", type=int, default=1,
-                        help="posture generator processes (default 1)")
+    # two: a child's motion is then planned while the other generator solves the next
+    # postures (run.py, SearchRun.enter_expanding)
+    parser.add_argument("--generators", type=int, default=2,
+                        help="posture generator processes (default 2)")
     parser.add_argument("--time-limit", type=float, default=300.0,
                         help="planning budget in seconds (default 300)")
     parser.add_argument("--startup-timeout", type=float, default=60.0)
