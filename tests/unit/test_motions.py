@@ -555,3 +555,44 @@ def test_a_motion_on_request_between_two_postures():
     ok, code, message, _ = service.handle_motion(json.dumps({"scenario": "seed_s1_one_platform",
                                                              "from": parent}))
     assert not ok and code == "SCHEMA_VIOLATION"
+
+
+def test_a_sampled_segment_whose_end_lies_a_hair_beyond_a_joint_limit_does_not_wait_forever():
+    """A posture's joint at its limit may lie beyond it by Ipopt's bound relaxation (1e-8); OMPL
+    takes such an end as an invalid goal, and RRT-Connect then waits for a valid one, asleep,
+    so that a budget counted in CPU time never ran out (a generator held a motion request for
+    minutes). S1's hand-over backwards (a transit from {C1,C2} to {C1}), the joint that moves
+    most given an upper limit 1e-9 below the goal's value, the direct path skipped: sampling
+    starts from inside the bounds and the motion is answered within its budget."""
+    import threading
+
+    from posture_generator.motion import MotionOptions, MotionPlanner, PostureState
+    from posture_generator.motion.path import SegmentFailed
+    data = json.loads((DATA / "s1_approach_wrist_at_its_limit.json").read_text())
+    system = _system(scenario_of("seed_s1_one_platform"))
+    start = PostureState.from_result(system, data["child"])
+    goal = PostureState.from_result(system, data["parent"])
+    model = system.model
+    actuated = [model.joints[j].idx_q for e in system.entities.values()
+                for _, j in e.actuated_joints]
+    idx = max(actuated, key=lambda i: goal.q[i] - start.q[i])
+    assert goal.q[idx] - start.q[idx] > 0.05
+    upper = model.upperPositionLimit.copy()
+    upper[idx] = goal.q[idx] - 1e-9
+    model.upperPositionLimit = upper
+    planner = MotionPlanner(system)
+
+    def no_direct(*_args):
+        raise SegmentFailed("direct path skipped by the test")
+
+    planner._direct = no_direct
+    answer = {}
+    worker = threading.Thread(target=lambda: answer.update(planner.plan(
+        start, goal, MotionOptions(time_limit_s=1.0),
+        margin=data["child"]["collision"]["margin"])), daemon=True)
+    worker.start()
+    worker.join(timeout=60)
+    assert not worker.is_alive(), "the sampled motion did not come back"
+    assert answer["status"] in ("found", "not_found")
+    assert answer["compute_time_s"] < 10
+    assert any(stage.startswith("sampling") for stage in answer["profile"]["stages"])

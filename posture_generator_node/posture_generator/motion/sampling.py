@@ -38,6 +38,7 @@ SHORTCUT_ROUNDS = 8
 SHORTCUT_STEPS = 20
 SHORTCUT_SHARE = 0.15   # of an attempt's share of the budget, at most, for shortcutting
 DELTA = 0.05            # OMPL's step along the manifold (ambient units: rad, m)
+WALL_FACTOR = 10.0      # a search's wall-clock limit: this times its CPU-time budget (+1 s)
 
 
 _SEEDED = False
@@ -175,17 +176,26 @@ class ManifoldSampler:
         checker = _Validity(builder, main, coordinates, [q_from, q_to])
         setup.setStateValidityChecker(checker)
         start_state, goal_state = manifold.allocState(), manifold.allocState()
-        for state, q in ((start_state, q_from), (goal_state, q_to)):
-            values = coordinates.from_q(q).tolist()
+        for name, state, q in (("start", start_state, q_from), ("end", goal_state, q_to)):
+            # within the bounds: a posture's joint at its limit may lie beyond it by Ipopt's
+            # bound relaxation (1e-8), and RRT-Connect waits for a goal inside them forever
+            values = np.clip(coordinates.from_q(q), low, high).tolist()
             if carried.chain is not None:
                 state[0:coordinates.n] = values
             else:
                 state.copy(values)
+            if not checker(state):
+                raise SegmentFailed(f"sampling: the segment's {name} is not a state OMPL may "
+                                    "use (closer to a body than the search's clearance)")
         setup.setStartAndGoalStates(start_state, goal_state)
         setup.setPlanner(og.RRTConnect(information))
         t0, search_end = time.perf_counter(), now() + budget * SEARCH_SHARE
+        # the budget is CPU time (options.now), and a planner that sleeps (RRT-Connect waiting
+        # for a valid goal) spends none: a wall-clock limit too, far beyond it
+        wall_end = time.monotonic() + WALL_FACTOR * budget * SEARCH_SHARE + 1.0
         with profile.part("OMPL search"):
-            solved = setup.solve(ob.PlannerTerminationCondition(lambda: now() > search_end))
+            solved = setup.solve(ob.PlannerTerminationCondition(
+                lambda: now() > search_end or time.monotonic() > wall_end))
         self.last_solve_s = time.perf_counter() - t0
         if not solved or not setup.haveExactSolutionPath():
             raise SegmentFailed(f"OMPL's RRT-Connect ({self.kind}) found no path in "
