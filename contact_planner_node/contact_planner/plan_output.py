@@ -362,9 +362,8 @@ class RecordingSolver:
     def __init__(self, solver, session: PlanSession):
         self._solver, self._session = solver, session
 
-    def solve_many(self, requests, abandon_if=None):
-        results = self._solver.solve_many(requests) if abandon_if is None else \
-            self._solver.solve_many(requests, abandon_if=abandon_if)
+    def solve_many(self, requests, **options):   # (options: abandon_if, solver_interface)
+        results = self._solver.solve_many(requests, **options)
         self._session.results([r for r in results if r is not None])   # (None: abandoned)
         return results
 

@@ -151,11 +151,18 @@ class SearchRun:
         self.emit("budget_exhausted", which=which)
         raise Stop(BUDGET_EXHAUSTED, f"budget exhausted ({which}: {detail})")
 
+    def _nodes_spent(self) -> bool:
+        limit = self.problem.budgets.max_nodes
+        return limit is not None and self.stats["nodes_expanded"] >= limit
+
+    def _postures_exceeded(self, n_requests: int) -> bool:
+        limit = self.problem.budgets.max_postures
+        return limit is not None and self.stats["postures_solved"] + n_requests > limit
+
     def check_expansion(self) -> None:
         """Before expanding a node: the node budget."""
-        limit = self.problem.budgets.max_nodes
-        if limit is not None and self.stats["nodes_expanded"] >= limit:
-            self._stop_budget("nodes", f"{limit} expansions")
+        if self._nodes_spent():
+            self._stop_budget("nodes", f"{self.problem.budgets.max_nodes} expansions")
 
     def check_batch(self, n_requests: int) -> None:
         """Before a solve batch (and before each expansion): cancel, time, posture budget.
@@ -166,9 +173,8 @@ class SearchRun:
         limit_t = self.problem.budgets.time_limit_s
         if limit_t is not None and self.elapsed() >= limit_t:
             self._stop_budget("time", f"{limit_t:g} s")
-        limit_p = self.problem.budgets.max_postures
-        if limit_p is not None and self.stats["postures_solved"] + n_requests > limit_p:
-            self._stop_budget("postures", f"{limit_p} solves, "
+        if self._postures_exceeded(n_requests):
+            self._stop_budget("postures", f"{self.problem.budgets.max_postures} solves, "
                               f"{self.stats['postures_solved']} done, next batch {n_requests}")
 
     def _options(self, retry: bool = False) -> dict:
@@ -491,7 +497,8 @@ class SearchRun:
         if node.no_motion or node.motion_request is None or concurrency(self.solver) < 2:
             return self.enter(node), None
         children = self.children_of(node, exclude)
-        if not children or not self._expansion_fits(len(children)):
+        # (an expansion the budgets stop is not sent: enter, and expand stops the search)
+        if not children or self._nodes_spent() or self._postures_exceeded(len(children)):
             return self.enter(node), None
         self.check_batch(0)
         base = node.result
@@ -511,14 +518,6 @@ class SearchRun:
             self.stats["speculative_solves"] += len(requests)
             return True, None
         return True, self.expand(node, children, (requests, results[1:], batch_time))
-
-    def _expansion_fits(self, n_requests: int) -> bool:
-        """Whether expanding a node now, with n_requests children, stays within the node and
-        posture budgets (check_expansion and check_batch would let it through)."""
-        budgets = self.problem.budgets
-        return ((budgets.max_nodes is None or self.stats["nodes_expanded"] < budgets.max_nodes)
-                and (budgets.max_postures is None
-                     or self.stats["postures_solved"] + n_requests <= budgets.max_postures))
 
     def _take_motion_request(self, node: Node) -> dict:
         """The child's request again, to ask for its motion (once: the node forgets it)."""
