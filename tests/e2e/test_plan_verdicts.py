@@ -10,11 +10,11 @@ from __future__ import annotations
 import json
 
 import pytest
-import yaml
 
 from contact_planning_interfaces.srv import PlanContacts
-from tests.support.ros_harness import (MODEL_DIRS, REPO, event_collector, generator_and_planner,  # noqa: F401
+from tests.support.ros_harness import (MODEL_DIRS, event_collector, generator_and_planner,  # noqa: F401
                                        ros_client, ros_log_dir)
+from tests.support.heavy_stick import heavy_stick_system
 from tests.support.verify_posture import validate_json, verify_posture
 
 GENERATOR = "posture_generator_verdicts"
@@ -50,22 +50,6 @@ def plan(client, events, request):
     for event in mine:
         validate_json(event, "planner_event")
     return result, mine
-
-
-def heavy_stick_system(scenario: str, mass: float) -> dict:
-    """The scenario inline, its stick `mass` kg (inertia scaled with it)."""
-    system = yaml.safe_load((REPO / "config" / "scenarios" / f"{scenario}.yaml")
-                            .read_text(encoding="utf-8"))
-    xml = (REPO / "config" / "objects" / "stick.urdf").read_text(encoding="utf-8")
-    assert '<mass value="1"/>' in xml
-    xml = xml.replace('<mass value="1"/>', f'<mass value="{mass:g}"/>')
-    for axis in ("ixx", "iyy", "izz"):
-        start = xml.index(f'{axis}="') + len(axis) + 2
-        end = xml.index('"', start)
-        xml = xml[:start] + f"{float(xml[start:end]) * mass:.9g}" + xml[end:]
-    system["entities"]["stick"]["model"] = {"urdf": xml}
-    system["name"] = f"{scenario}_{mass:g}kg"
-    return system
 
 
 def sequence(result):

@@ -8,6 +8,7 @@ parent's locations of the contacts kept, which the child must then reproduce exa
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -19,6 +20,7 @@ import yaml
 
 from contact_planner.core.requests import fixed_locations_from, initial_guess_from
 from posture_generator.core import ModelLibrary, PostureGenerator, System
+from tests.support.heavy_stick import heavy_stick_system
 from tests.support.verify_posture import verify_posture
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,6 +28,7 @@ CONFIG = REPO / "config"
 SCENARIOS = CONFIG / "scenarios"
 MODEL_DIRS = [str(CONFIG)]
 LOCATION_TOL = 1e-6
+DATA = Path(__file__).resolve().parent / "data"
 SEED_SCENARIOS = [name for name in ("seed_s2_two_platforms", "seed_s3_swapped")
                   if (SCENARIOS / f"{name}.yaml").is_file()]
 
@@ -378,3 +381,30 @@ def test_a_request_that_once_crashed_ipopt_gets_a_verdict():
     outcome = json_module.loads(done.stdout.strip().splitlines()[-1])
     assert outcome["derivatives"] == "compiled"
     assert outcome["status"] in ("not_found", "infeasible"), outcome
+
+
+def test_a_newton_objective_phase_that_wanders_is_settled_by_quasi_newton_steps():
+    """seed_s2 with a 20 kg stick, its last posture {C4} warm-started from the hand-over {C3,C4}
+    as a plan reached it (C4's location kept). The exact-Hessian objective phase (compiled
+    model) took full Newton steps out of the feasible region, violations of 1e2, and wandered
+    there for its whole budget: the posture returned was phase 1's, the stick 0.59 m from a goal
+    the arm can reach, and the plan ended no_plan (CI, stop 24). Quasi-Newton steps from where
+    Newton's stopped bring the stick within the scenario's 0.15 m tolerance."""
+    scenario = heavy_stick_system("seed_s2_two_platforms", 20.0)
+    request = json.loads((DATA / "s2_20kg_last_posture_newton_wanders.json").read_text())
+    request.pop("scenario")
+    request["system"] = scenario
+    solver = PostureGenerator(_system(_library(), scenario))
+    assert solver.compiled_model(wait=True) is not None, "a C compiler is needed"
+    result = solver.solve(request)
+    assert result["solver"]["derivatives"] == "compiled"
+    assert result["status"] == "solved", result["message"]
+    checked = json.loads(json.dumps(result))
+    checked["entities"]["stick"]["model"] = scenario["entities"]["stick"]["model"]
+    assert verify_posture(checked, MODEL_DIRS) == []
+    stick = np.array(result["entities"]["stick"]["base"]["position"])
+    distance = float(np.linalg.norm(stick - np.array(request["goal"]["position"])))
+    assert distance <= scenario["goal"]["tolerance"], f"the stick stops {distance:.3f} m from its goal"
+    c4 = next(c for c in result["contacts"] if c["id"] == "C4")["location"]
+    for key, value in request["fixed_locations"]["C4"].items():
+        assert c4[key] == pytest.approx(value, abs=LOCATION_TOL)

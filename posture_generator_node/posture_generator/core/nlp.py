@@ -449,6 +449,12 @@ class PostureNLP:
         return self.objective_scale, x_scale, np.concatenate(g_scale) if g_scale else np.zeros(0)
 
     # --- checks --------------------------------------------------------------------------------
+    def evaluate_again(self, x):
+        """Recompute everything at x, cached or not: the System's Pinocchio data (which the
+        kinematics' frame placements refer to) may hold another NLP's point since."""
+        self._cached_key = None
+        self._evaluate(x)
+
     def max_violation(self, x) -> float:
         """Largest violation of constraints and variable bounds at x, recomputed."""
         self._evaluate(x)

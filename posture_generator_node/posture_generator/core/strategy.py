@@ -20,6 +20,10 @@ PostureNLPs (nlp.py) until it has a verdict:
    optimization_iterations (300) is a safety net. The best feasible iterate Ipopt passes is kept
    (keep_best), so a run that stops early still returns a valid, improved posture; when it finds
    none, phase 1's posture is reported with the full objective (`_reevaluate`).
+   Newton steps that do not settle within the budget (on sticks near the arms' torque limits
+   they can leave the feasible region and wander, violations of 1e2, for all 300 iterations)
+   are followed by quasi-Newton steps (`_settle`: SR1, SETTLE_ITERATIONS) from the best valid
+   point Newton's reached, or phase 1's; the better posture of the two is kept.
 3. Collision rounds (`_solve_phase`, in both phases): only pairs within ACTIVATION_DISTANCE of
    their margin are constraints; after a run, pairs that came closer than the margin are added
    (with the newly near ones) and Ipopt runs again from that point, MAX_COLLISION_ROUNDS at most.
@@ -114,10 +118,30 @@ class SolveStrategy:
         phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
                                    phase1.active, weights, keep_best=True,
                                    duals=phase1.info if WARM_START else None)
+        if not phase2.converged and SETTLE_ITERATIONS:
+            phase2 = self._settle(problem, phase1, phase2, weights)
         final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
         final.iterations += phase1.iterations
         final.attempts = phase1.attempts
         return final
+
+    def _settle(self, problem, phase1, newton, weights):
+        """Quasi-Newton steps from where Newton's did not settle (its best valid iterate, or
+        phase 1's posture): on postures near the arms' torque limits, the exact Hessian's
+        full steps can leave the feasible region and wander there for the whole budget. The
+        better posture of the two runs is kept (the objective's goal and torque terms)."""
+        base = newton if newton.feasible else phase1
+        budget, problem.max_iterations = problem.max_iterations, SETTLE_ITERATIONS
+        settled = self._solve_phase(problem, base.nlp.kin.q, _recentre(base.nlp, base.x),
+                                    base.active, weights, keep_best=True, hessian_phase="settle")
+        problem.max_iterations = budget
+        iterations = newton.iterations + settled.iterations
+        better = settled.feasible and (not newton.feasible
+                                       or _physical_objective(settled) < _physical_objective(newton))
+        chosen = settled if better else newton
+        chosen.iterations = iterations
+        chosen.nlp.evaluate_again(chosen.x)
+        return chosen
 
     def _find_feasible(self, problem, q_ref, weights, restarts):
         """Phase 1 from each start in turn until one reaches a valid point; the verdict comes
@@ -166,7 +190,7 @@ class SolveStrategy:
         return clip_to_limits(model, q)
 
     def _solve_phase(self, problem, q_ref, x, active, weights, keep_best=False, first_feasible=False,
-                     duals=None):
+                     duals=None, hessian_phase=None):
         """Ipopt on the posture NLP, adding collision pairs found too close, until none is."""
         outcome = _Phase()
         start, restarted = (q_ref, x), False
@@ -185,7 +209,8 @@ class SolveStrategy:
             if keep_best and round_index > 0 and not restarted:
                 budget = min(budget, COLLIDING_ROUND_BUDGET)
             x, info = self._run_ipopt(nlp, x, budget, problem.options, remaining,
-                                      "feasibility" if first_feasible else "objective",
+                                      hessian_phase or ("feasibility" if first_feasible
+                                                        else "objective"),
                                       duals if round_index == 0 else None)
             outcome.iterations += nlp.iterations
             outcome.info = info
@@ -344,7 +369,12 @@ WARM_START = True
 COLLIDING_ROUND_BUDGET = 60
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6}
-PHASE_HESSIANS = {"feasibility": "limited-memory", "objective": "exact"}
+PHASE_HESSIANS = {"feasibility": "limited-memory", "objective": "exact", "settle": "limited-memory"}
+# Quasi-Newton iterations after a Newton objective phase that did not converge (0: none). Over
+# bench_posture_quality's 133 problems 4 such phases (3 %): 2 better objectives (0.72x, 0.82x),
+# 2 the same; s2's 20 kg {C4}: the stick 0.04 m from its goal instead of 0.59 m (test_posture_
+# solutions), whose unconverged phase had ended a plan no_plan.
+SETTLE_ITERATIONS = 150
 
 
 def phase_options(phase, options):
@@ -352,6 +382,14 @@ def phase_options(phase, options):
     sets it, else the strategy's choice per phase (PHASE_HESSIANS)."""
     hessian = options.get("hessian") or PHASE_HESSIANS[phase]
     return dict(QUASI_NEWTON if hessian == "limited-memory" else NEWTON)
+
+
+def _physical_objective(phase) -> float:
+    """The objective's goal and torque terms at the phase's point (the regularisation is
+    measured from each run's own reference configuration, so it does not compare)."""
+    nlp = phase.nlp
+    nlp.objective(phase.x)
+    return nlp.w_object * nlp.terms["object_distance"] + nlp.w_torque * nlp.terms["torque"]
 
 
 def _recentre(nlp, x):
