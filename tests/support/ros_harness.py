@@ -314,7 +314,13 @@ class Collector:
 
 
 class RosClient:
-    """An rclpy context of its own, a node and a MultiThreadedExecutor spinning in a thread."""
+    """An rclpy context of its own, a node and a SingleThreadedExecutor spinning in a thread.
+
+    Single-threaded, as README advises callers: rclpy 7.1 (Jazzy)'s MultiThreadedExecutor can
+    hold a ready response (ros2/rclpy#1452, bench/bench_load.py), and with nothing else arriving
+    a test then waited for the answer to a plan the planner had finished (test_load's burst
+    and a recording fault test, each until its 600 s timeout, in one run on a loaded machine). The callbacks
+    here only store messages and set events."""
 
     _count = 0
 
@@ -323,13 +329,13 @@ class RosClient:
         RosClient._count += 1
         name = name or f"test_client_{os.getpid()}_{RosClient._count}"
         from rclpy.context import Context
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read when the context starts
         self.domain_id = test_domain_id() if domain_id is None else domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._clients: dict = {}
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
