@@ -6,6 +6,11 @@ random initial guesses within the joint limits. Each solved posture is re-verifi
 (tests/support/verify_posture.py); a posture counts as a success only if it verifies.
 
     python bench/bench_posture.py [--random 40] [--seed 1] [--hessian default limited-memory exact]
+                                  [--heavy]
+
+--heavy adds the plan postures of S1 with a 20 kg stick and of S2 with 10, 20 and 25 kg (24
+problems, near the arms' torque limits; `start` "heavy <mass> kg"), verified against their own
+models.
 
 Each problem is solved with each Hessian mode: `default` sends no options.hessian (the
 strategy's choice per phase: quasi-Newton for feasibility, exact Newton for the objective),
@@ -21,11 +26,13 @@ bench/bench_posture_service.py.
 """
 import argparse
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from common import CONFIG, summary, write
+from common import CONFIG, heavy_config, summary, write
 from posture_generator.core import ModelLibrary, PostureGenerator, System
 from posture_generator.core.nlp import PostureNLP
 from tests.support.verify_posture import verify_posture
@@ -36,6 +43,10 @@ PLANS = {
     "seed_s3_swapped": [["C1"], ["C1", "C4"], ["C4"]],
 }
 RANDOM_SETS = [["C1"], ["C1", "C2"], ["C2"]]
+# --heavy: the plans of S1 and S2 with sticks near the arms' torque limits (bench_verdicts'
+# heavy sticks), where the objective phase's Newton steps have wandered
+HEAVY = [("seed_s1_one_platform", 20.0), ("seed_s2_two_platforms", 10.0),
+         ("seed_s2_two_platforms", 20.0), ("seed_s2_two_platforms", 25.0)]
 HESSIANS = ("default", "limited-memory", "exact")   # options.hessian ("default": not set)
 
 
@@ -92,7 +103,7 @@ def generator_of(library, scenario):
     return generator
 
 
-def run_one(generator, request):
+def run_one(generator, request, model_dirs=(CONFIG,)):
     if SPLIT is not None:
         SPLIT.reset()
     started = time.perf_counter()
@@ -101,7 +112,7 @@ def run_one(generator, request):
     if SPLIT is not None:
         SPLIT.last = {"callbacks_s": SPLIT.callbacks_s,
                       "ipopt_s": SPLIT.ipopt_runs_s - SPLIT.callbacks_s}
-    verified = result["status"] == "solved" and not verify_posture(result, [str(CONFIG)])
+    verified = result["status"] == "solved" and not verify_posture(result, [str(d) for d in model_dirs])
     return result, elapsed, verified
 
 
@@ -123,34 +134,48 @@ def main():
     parser.add_argument("--hessian", nargs="*", default=list(HESSIANS),
                         help="Hessian modes to measure (the first is the default mode's figures)")
     parser.add_argument("--name", default="posture_generator", help="result file name (bench/results/)")
+    parser.add_argument("--heavy", action="store_true",
+                        help="also the plan postures of S1 and S2 with heavy sticks (HEAVY)")
     args = parser.parse_args()
     global SPLIT
     SPLIT = TimeSplit()
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
     records = []
+    heavy = heavy_libraries(Path(tempfile.mkdtemp())) if args.heavy else {}
     for hessian in args.hessian:
         records += plan_problems(library, hessian) + random_problems(library, hessian, args)
+        for (scenario, mass), (heavy_library, dirs) in heavy.items():
+            records += plan_problems(heavy_library, hessian, {scenario: PLANS[scenario]},
+                                     f"heavy {mass:g} kg", dirs)
     by_mode = {mode: figures([r for r in records if r["hessian"] == mode]) for mode in args.hessian}
     write(args.name, {"command": " ".join(["python bench/bench_posture.py"] + sys.argv[1:]),
                                 "figures": by_mode[args.hessian[0]], "by_hessian": by_mode,
                                 "records": records})
 
 
-def plan_problems(library, hessian):
+def plan_problems(library, hessian, plans=PLANS, start="plan", model_dirs=(CONFIG,)):
     """Every posture of the expected plans, warm-started along the plan as the planner does."""
     records = []
-    for scenario, plan in PLANS.items():
+    for scenario, plan in plans.items():
         generator = generator_of(library, scenario)
         previous = None
         for contacts in plan:
             request = {"contacts": contacts, "options": hessian_options(hessian),
                        **(warm_start(previous, contacts) if previous else {})}
-            result, elapsed, verified = run_one(generator, request)
-            records.append(record(scenario, contacts, "plan", hessian, result, elapsed, verified))
+            result, elapsed, verified = run_one(generator, request, model_dirs)
+            records.append(record(scenario, contacts, start, hessian, result, elapsed, verified))
             previous = result if result["status"] == "solved" else previous
-            print(f"{hessian:14s} {scenario:24s} {str(contacts):18s} plan    "
+            print(f"{hessian:14s} {scenario:24s} {str(contacts):18s} {start:12s} "
                   f"{result['status']:10s} {elapsed*1000:7.1f} ms")
     return records
+
+
+def heavy_libraries(into: Path) -> dict:
+    """(scenario, mass) -> (ModelLibrary of a config/ copy with that stick, its model dirs)."""
+    configs = {mass: heavy_config(mass, into) for mass in sorted({m for _, m in HEAVY})}
+    return {(scenario, mass): (ModelLibrary([configs[mass], CONFIG], [configs[mass] / "scenarios"]),
+                               (configs[mass], CONFIG))
+            for scenario, mass in HEAVY}
 
 
 def random_problems(library, hessian, args):
@@ -191,6 +216,7 @@ def figures(records):
     return {
         "all": group(lambda r: True),
         "plan_postures": group(lambda r: r["start"] == "plan"),
+        "heavy_sticks": group(lambda r: r["start"].startswith("heavy")),
         "random_guesses": group(lambda r: r["start"] == "random"),
         "one_platform_two_contacts": group(
             lambda r: r["scenario"] == "seed_s1_one_platform" and len(r["contacts"]) == 2),

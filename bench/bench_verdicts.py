@@ -28,8 +28,6 @@ false-negative rate, the statuses, and the time of the default solves.
 """
 import argparse
 import json
-import re
-import shutil
 import sys
 import tempfile
 import time
@@ -39,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from bench_posture import random_guess, warm_start
-from common import CONFIG, summary, write
+from common import CONFIG, heavy_config, summary, write
 from contact_planner.core.problem import DEFAULT_RETRY_OPTIONS
 from posture_generator.core import ModelLibrary, PostureGenerator, System
 from tests.support.verify_posture import verify_posture
@@ -64,19 +62,6 @@ HEAVY_MASSES = (2.0, 5.0, 10.0, 15.0, 20.0, 25.0)   # kg; the stick of the scena
 # 10x the feasibility budget, twice the default's starts, other perturbed guesses (seed)
 THOROUGH = {"max_iterations": 1500, "optimization_iterations": 60, "stall_iterations": 0,
             "restarts": 12, "seed": 2, "time_limit_s": 120.0}
-
-
-def heavy_config(mass: float, into: Path) -> Path:
-    """A copy of config/ whose stick weighs `mass` kg (inertia scaled by the same factor)."""
-    target = into / f"config_{mass:g}kg"
-    shutil.copytree(CONFIG, target, ignore=shutil.ignore_patterns("example-robot-data"))
-    urdf = target / "objects" / "stick.urdf"
-    text = urdf.read_text()
-    text = text.replace('<mass value="1"/>', f'<mass value="{mass:g}"/>')
-    text = re.sub(r'(i[xyz]{2})="([0-9.eE+-]+)"',
-                  lambda m: f'{m.group(1)}="{float(m.group(2)) * mass:.9g}"', text)
-    urdf.write_text(text)
-    return target
 
 
 def solve(generator, request, config):

@@ -2,6 +2,8 @@
 import json
 import os
 import platform
+import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -93,3 +95,16 @@ def write(name: str, figures: dict) -> Path:
     path.write_text(json.dumps({"machine": machine(), **figures}, indent=2) + "\n")
     print(f"wrote {path.relative_to(ROOT)}")
     return path
+
+
+def heavy_config(mass: float, into: Path) -> Path:
+    """A copy of config/ whose stick weighs `mass` kg (inertia scaled by the same factor)."""
+    target = into / f"config_{mass:g}kg"
+    shutil.copytree(CONFIG, target, ignore=shutil.ignore_patterns("example-robot-data"))
+    urdf = target / "objects" / "stick.urdf"
+    text = urdf.read_text()
+    text = text.replace('<mass value="1"/>', f'<mass value="{mass:g}"/>')
+    text = re.sub(r'(i[xyz]{2})="([0-9.eE+-]+)"',
+                  lambda m: f'{m.group(1)}="{float(m.group(2)) * mass:.9g}"', text)
+    urdf.write_text(text)
+    return target
