@@ -23,7 +23,8 @@ PostureNLPs (nlp.py) until it has a verdict:
    Newton steps that do not settle within the budget (on sticks near the arms' torque limits
    they can leave the feasible region and wander, violations of 1e2, for all 300 iterations)
    are followed by quasi-Newton steps (`_settle`: SR1, SETTLE_ITERATIONS) from the best valid
-   point Newton's reached, or phase 1's; the better posture of the two is kept.
+   point Newton's reached, or phase 1's; the better posture of the two is kept. (A request whose
+   options.hessian is limited-memory has no Newton phase to settle.)
 3. Collision rounds (`_solve_phase`, in both phases): only pairs within ACTIVATION_DISTANCE of
    their margin are constraints; after a run, pairs that came closer than the margin are added
    (with the newly near ones) and Ipopt runs again from that point, MAX_COLLISION_ROUNDS at most.
@@ -118,7 +119,8 @@ class SolveStrategy:
         phase2 = self._solve_phase(problem, phase1.nlp.kin.q, _recentre(phase1.nlp, phase1.x),
                                    phase1.active, weights, keep_best=True,
                                    duals=phase1.info if WARM_START else None)
-        if not phase2.converged and SETTLE_ITERATIONS:
+        if (not phase2.converged and SETTLE_ITERATIONS
+                and phase_hessian("objective", options) == "exact"):
             phase2 = self._settle(problem, phase1, phase2, weights)
         final = phase2 if phase2.feasible else self._reevaluate(problem, phase1, weights)
         final.iterations += phase1.iterations
@@ -377,11 +379,18 @@ PHASE_HESSIANS = {"feasibility": "limited-memory", "objective": "exact", "settle
 SETTLE_ITERATIONS = 150
 
 
+def phase_hessian(phase, options) -> str:
+    """The second derivatives of one phase's runs: options.hessian for both phases if the
+    request sets it, else the strategy's choice per phase (PHASE_HESSIANS); the settling runs
+    are quasi-Newton whatever the request says (they follow a Newton phase)."""
+    if phase == "settle":
+        return PHASE_HESSIANS[phase]
+    return options.get("hessian") or PHASE_HESSIANS[phase]
+
+
 def phase_options(phase, options):
-    """Ipopt's options of one phase's runs: options.hessian for both phases if the request
-    sets it, else the strategy's choice per phase (PHASE_HESSIANS)."""
-    hessian = options.get("hessian") or PHASE_HESSIANS[phase]
-    return dict(QUASI_NEWTON if hessian == "limited-memory" else NEWTON)
+    """Ipopt's options of one phase's runs (phase_hessian)."""
+    return dict(QUASI_NEWTON if phase_hessian(phase, options) == "limited-memory" else NEWTON)
 
 
 def _physical_objective(phase) -> float:
