@@ -27,6 +27,7 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'tests', 'tests.*']),
     include_package_data=True,
+    package_data={package_name: ['fastdds_service_profiles.xml']},
     data_files=data_files,
     install_requires=['setuptools'],
     zip_safe=False,

@@ -71,7 +71,8 @@ from rclpy.task import Future
 from contact_planning_interfaces.srv import CancelPlan, PlanContacts
 from posture_generator.core import RequestError
 from posture_generator.core.limits import Limits
-from posture_generator.posture_generator_node import queue_depth_parameter, service_qos
+from posture_generator.posture_generator_node import (queue_depth_parameter, service_qos,
+                                                     use_service_profiles)
 from posture_generator.service_core import LIMIT_PARAMETERS, error_message, resolve_dirs
 
 from .planning_service import (BUSY, DEFAULT_MAX_REQUEST_BYTES, DEFAULT_TIME_LIMIT_S,  # noqa: F401
@@ -225,9 +226,9 @@ class ContactPlannerNode(Node):
         try:
             self.plans.check_room()  # a full queue refuses a burst before parsing it
             problem, notes = self.core.prepare_with_notes(request.request_json)
-            done, resumed = Future(executor=self.executor), threading.Event()
-            waiting = self.plans.submit(PlanJob(
-                problem, notes, on_done=lambda plan: self._hand_over(done, resumed, plan)))
+            done = Future(executor=self.executor)
+            done.add_done_callback(lambda _f: None)  # completing it wakes the executor
+            waiting = self.plans.submit(PlanJob(problem, notes, on_done=done.set_result))
         except RequestError as exc:
             message = error_message(exc)
             self.get_logger().warning(f"plan request refused: {exc.code}: {message}")
@@ -241,27 +242,7 @@ class ContactPlannerNode(Node):
             f"{problem.strategy}, " + (f"queued behind {waiting} plan(s)" if waiting
                                        else "started"))
         plan = await done
-        resumed.set()
         return answer(*response_of(plan))
-
-    def _hand_over(self, done, resumed, plan):
-        """Complete `done` from the plan's thread, and wake the executor until the service
-        coroutine awaiting it has resumed. rclpy 7.1 (Jazzy) resumes an awaiting coroutine only
-        when its executor wakes up and finds the coroutine's task idle; a wake-up that comes while
-        another executor thread is stepping that task is spent on nothing, and with the plan over
-        nothing wakes the executor again: the plan is finished and logged, its caller never
-        answered (twice in one run of the test suite on a loaded machine, the planner idle with
-        the plans done; ros2/rclpy#1469 reworks the resumption in rolling)."""
-        done.set_result(plan)
-        for _ in range(HAND_OVER_WAKES):
-            executor = self.executor
-            if executor is None:   # the node has left its executor: nothing will answer
-                return
-            executor.wake()
-            if resumed.wait(HAND_OVER_WAKE_S) or self.stopping.is_set():
-                return
-        self.get_logger().error(f"plan {plan.get('request_id')}: its service call did not "
-                                f"resume within {HAND_OVER_WAKES * HAND_OVER_WAKE_S:.0f} s")
 
     def _on_cancel(self, request, response):
         jobs = self.plans.cancel(request.request_id)
@@ -307,11 +288,8 @@ class ContactPlannerNode(Node):
         self.outputs.close_all()  # bags of plans that did not finish in time are finished too
 
 
-HAND_OVER_WAKE_S = 0.05     # how often a finished plan wakes the executor until its answer goes
-HAND_OVER_WAKES = 1200      # for at most a minute (the executor busy with other calls)
-
-
 def main(args=None) -> int:
+    use_service_profiles()
     rclpy.init(args=args)
     node = None
     executor = None

@@ -49,8 +49,10 @@ SIGINT / SIGTERM: rclpy shuts the context down, spin returns, the node exits wit
 from __future__ import annotations
 
 import collections
+import os
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -269,7 +271,18 @@ class PostureGeneratorNode(Node):
             self._publisher.publish(self._unpublished.popleft())
 
 
+SERVICE_PROFILES = Path(__file__).resolve().with_name("fastdds_service_profiles.xml")
+
+
+def use_service_profiles() -> None:
+    """Before rclpy.init: our Fast DDS profiles (fastdds_service_profiles.xml: a service waits up
+    to 2 s, not 100 ms, for a new client's response reader before it answers), unless the user
+    points FASTRTPS_DEFAULT_PROFILES_FILE at profiles of their own."""
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(SERVICE_PROFILES))
+
+
 def main(args=None) -> int:
+    use_service_profiles()
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()

@@ -579,3 +579,38 @@ def test_solve_queue_answers_even_when_the_solver_raises():
     success, code, message, _ = got[0]
     assert not success and code == "INTERNAL_ERROR" and "boom" in message
     queue.stop()
+
+
+# --------------------------------------------------------------------------------------------
+# Fast DDS profiles of the nodes
+# --------------------------------------------------------------------------------------------
+def test_the_nodes_give_services_two_seconds_to_discover_a_new_client(monkeypatch):
+    """rmw_fastrtps answers a request only once the client's response reader is discovered,
+    waiting at most the response writer's max_blocking_time (Fast DDS: 100 ms), and drops the
+    answer after it: test_load's burst waited 600 s for an answer so dropped ("client will
+    not receive response" in the planner's log). Both nodes' main() point Fast DDS at the
+    shipped profile, whose "service" data-writer profile (the one rmw_fastrtps applies to every
+    response writer) allows 2 s; a user's own FASTRTPS_DEFAULT_PROFILES_FILE is left alone."""
+    import xml.etree.ElementTree as ElementTree
+    from posture_generator.posture_generator_node import SERVICE_PROFILES, use_service_profiles
+    namespace = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ElementTree.parse(SERVICE_PROFILES).getroot()
+    (writer,) = [w for w in root.findall("p:data_writer", namespace)
+                 if w.get("profile_name") == "service"]
+    blocking = writer.find("p:qos/p:reliability/p:max_blocking_time", namespace)
+    seconds = (float(blocking.find("p:sec", namespace).text)
+               + 1e-9 * float(blocking.find("p:nanosec", namespace).text))
+    assert seconds >= 1.0
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    use_service_profiles()
+    import os
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(SERVICE_PROFILES)
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/users/own/profiles.xml")
+    use_service_profiles()
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/users/own/profiles.xml"
+    for main_module in ("posture_generator/posture_generator_node.py",
+                        "contact_planner/contact_planner_node.py"):
+        package = "posture_generator_node" if "posture" in main_module else "contact_planner_node"
+        text = (REPO / package / main_module).read_text(encoding="utf-8")
+        main = text[text.index("def main("):]
+        assert main.index("use_service_profiles()") < main.index("rclpy.init(")

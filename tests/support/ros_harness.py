@@ -317,10 +317,8 @@ class RosClient:
     """An rclpy context of its own, a node and a SingleThreadedExecutor spinning in a thread.
 
     Single-threaded, as README advises callers: rclpy 7.1 (Jazzy)'s MultiThreadedExecutor can
-    hold a ready response (ros2/rclpy#1452, bench/bench_load.py), and with nothing else arriving
-    a test then waited for the answer to a plan the planner had finished (test_load's burst
-    and a recording fault test, each until its 600 s timeout, in one run on a loaded machine). The callbacks
-    here only store messages and set events."""
+    hold a ready response for seconds (ros2/rclpy#1452, bench/bench_load.py). The callbacks here
+    only store messages and set events."""
 
     _count = 0
 
