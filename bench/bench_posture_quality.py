@@ -15,7 +15,11 @@ reach), one platform (s1) and two platforms (s2, s3).
 
 --reuse-references takes the long solves of an earlier run (the same problems: they depend on
 the problems and the long options only) and solves only the defaults again, to score a change
-of the default strategy in a minute instead of a quarter of an hour.
+of the default strategy in a minute instead of a quarter of an hour. The random-guess problems
+are the same in both runs; the plan postures are warm-started from the default's own solves
+along the plan, so once the default changes they are other NLPs than the stored references
+solved (other guesses, other fixed locations): compare two defaults rescored against the same
+file, and run in full for the figure itself.
 
 Writes bench/results/posture_quality.json.
 """
