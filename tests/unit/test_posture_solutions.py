@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 
 from contact_planner.core.requests import fixed_locations_from, initial_guess_from
 from posture_generator.core import ModelLibrary, PostureGenerator, System
@@ -246,17 +245,6 @@ def test_seed_initial_posture(scenario):
 # ---------------------------------------------------------------------------------------------
 
 
-def _s1_with_heavy_stick(mass: float) -> dict:
-    with open(SCENARIOS / f"{S1}.yaml", encoding="utf-8") as stream:
-        scenario = yaml.safe_load(stream)
-    xml = (CONFIG / "objects" / "stick.urdf").read_text(encoding="utf-8")
-    assert '<mass value="1"/>' in xml
-    scenario["entities"]["stick"]["model"] = {"urdf": xml.replace(
-        '<mass value="1"/>', f'<mass value="{mass:g}"/>')}
-    scenario["name"] = "s1_heavy_stick"
-    return scenario
-
-
 def test_the_stall_rule_is_opt_in_and_its_refusal_is_not_a_proof():
     """seed_s2's {C1, C4}: the far platform's arm cannot reach the stick in the near one's hand.
     With options.stall_iterations the feasibility phase stops once its violation stops halving
@@ -302,7 +290,7 @@ def test_a_refusal_says_what_was_tried_and_what_is_left():
 
 
 def test_stick_too_heavy_is_not_solved():
-    system = _system(_library(), _s1_with_heavy_stick(2000.0))
+    system = _system(_library(), heavy_stick_system(S1, 2000.0))
     assert system.entities["stick"].mass == pytest.approx(2000.0)
     started = time.perf_counter()
     result = PostureGenerator(system).solve({
