@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import CONFIG, heavy_config, summary, write
+from common import CONFIG, PACKAGES, ROOT, heavy_config, summary, write
 from posture_generator.core import ModelLibrary, PostureGenerator, System
 from posture_generator.core.nlp import PostureNLP
 from tests.support.verify_posture import verify_posture
@@ -112,7 +112,10 @@ def run_one(generator, request, model_dirs=(CONFIG,)):
     if SPLIT is not None:
         SPLIT.last = {"callbacks_s": SPLIT.callbacks_s,
                       "ipopt_s": SPLIT.ipopt_runs_s - SPLIT.callbacks_s}
-    verified = result["status"] == "solved" and not verify_posture(result, [str(d) for d in model_dirs])
+    # Another checkout's results (bench_posture_ab's base) are checked for their physics only:
+    # today's result schema has fields older results lack (`message`).
+    verified = result["status"] == "solved" and not verify_posture(
+        result, [str(d) for d in model_dirs], check_schema=PACKAGES == ROOT)
     return result, elapsed, verified
 
 
