@@ -21,6 +21,10 @@ along the plan, so once the default changes they are other NLPs than the stored 
 solved (other guesses, other fixed locations): compare two defaults rescored against the same
 file, and run in full for the figure itself.
 
+`within_1_05_best_with_random_starts` counts, for k = 0, 1, ... random starts, the problems a
+solve would have within 1.05 had it returned the best of the default's posture and the first k
+random starts' long solves; `--refigure FILE` prints an earlier file's figures (no solves).
+
 Writes bench/results/posture_quality.json.
 """
 import argparse
@@ -67,7 +71,12 @@ def main():
     parser.add_argument("--name", default="posture_quality")
     parser.add_argument("--reuse-references", type=Path,
                         help="an earlier result file whose long solves are reused")
+    parser.add_argument("--refigure", type=Path,
+                        help="print the figures of an earlier result file and stop (no solves)")
     args = parser.parse_args()
+    if args.refigure:
+        print(json.dumps(figures(json.loads(args.refigure.read_text())["records"]), indent=1))
+        return
     earlier = (json.loads(args.reuse_references.read_text())["records"]
                if args.reuse_references else None)
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
@@ -125,7 +134,24 @@ def figures(records):
             "one_platform": group(lambda r: r["scenario"] == "seed_s1_one_platform"),
             "one_platform_one_contact": group(lambda r: r["scenario"] == "seed_s1_one_platform"
                                               and len(r["contacts"]) == 1),
-            "two_platforms": group(lambda r: r["scenario"] != "seed_s1_one_platform")}
+            "two_platforms": group(lambda r: r["scenario"] != "seed_s1_one_platform"),
+            "within_1_05_best_with_random_starts": best_of_starts(records)}
+
+
+def best_of_starts(records):
+    """[k] = problems within 1.05x of their reference if a solve returned the best of the
+    default's posture and the first k random starts' (long) solves: how many starts the quality
+    goal would take."""
+    counts = []
+    for k in range(1 + max((len(r["long_runs"]) - 1 for r in records), default=0)):
+        within = 0
+        for r in records:
+            candidates = [r["default_objective"]] if r["default_verified"] else []
+            candidates += [run["objective"] for run in r["long_runs"][1:1 + k] if run["verified"]]
+            within += bool(candidates) and r["reference_objective"] is not None and \
+                min(candidates) <= 1.05 * r["reference_objective"]
+        counts.append(within)
+    return counts
 
 
 if __name__ == "__main__":
