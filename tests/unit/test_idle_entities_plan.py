@@ -12,18 +12,20 @@ independent verifier (tests/support/verify_posture.py). Derivatives by the Pytho
 compiled models the machine's cache holds. About 45 s for K = 2 (both strategies) and as much
 for K = 3 (greedy: a chain's search has one child per step, optimal plans the same sequence).
 
-The costs are not within 1 % today (xfail, strict: it fails loudly once they are): K = 2
-cumulative cost 2266.9 with idle platforms fixed against 2051.0 with them variables (+10.5 %),
-K = 3 15264.7 against 14632.2 (+4.3 %), both strategies alike. No waiting (upright) arm moves in
-either mode (test_the_waiting_arms_stay_upright_either_way); the difference is where Ipopt ends
-in postures whose NLPs differ by the idle platforms' variables. K = 2: the {C1, C2} NLP's
-objective does not depend on where C2 grasps half b (C1 holds the stick where it is), so the two
-NLPs end at different C2 locations (x = -0.19 fixed, +0.21 variables); the plan keeps that
-location for {C2}, from which the stick's centre comes 0.3 m less close to the goal in fixed mode
-(object-distance term 501 against 373), and the rest of the plan follows. K = 3: already the root
-{C1} ends in different local optima (4471 against 6558), later ones the other way round. The
-postures whose NLPs are the same in both modes are solved the same from the same request
-(test_a_posture_depends_on_the_mode_only_through_its_nlp).
+The costs are not within 1 % today (xfail, strict: it fails loudly once they are). Greedy, at
+64cd6c0: K = 2 cumulative cost 2273.9 with idle platforms fixed against 2057.0 with them
+variables (+10.5 %), K = 3 13738.1 against 14504.3 (-5.3 %, the other way round). No waiting
+(upright) arm moves in either mode (test_the_waiting_arms_stay_upright_either_way); the
+difference is where Ipopt ends in postures whose NLPs differ by the idle platforms' variables,
+and these postures leave it choices the objective barely sees. K = 2: the root {C1} ends at
+mirrored locations (y = -0.005 and +0.005, the patch's edges, objective 1224.331 both); in the
+{C1, C2} NLP the objective hardly depends on where C2 grasps half b (C1 holds the stick), so
+the two NLPs end at different C2 locations (x = -0.19 fixed, +0.21 variables, objectives
+1223.185 and 1223.172); the plan keeps that location for {C2}, from which the stick's centre
+comes 0.3 m less close to the goal in fixed mode (object-distance term 501 against 374), and
+the rest of the plan follows. K = 3: already the root {C1} ends in different local optima (4472
+against 4879). The postures whose NLPs are the same in both modes are solved the same from the
+same request (test_a_posture_depends_on_the_mode_only_through_its_nlp).
 """
 from __future__ import annotations
 
@@ -109,7 +111,7 @@ def test_every_posture_of_both_plans_is_verified(planned, k, strategy):
 @pytest.mark.xfail(strict=True, reason=(
     "Ipopt ends in different local optima where the NLPs differ by the idle platforms' "
     "variables (K = 2: C2's grasp location in {C1, C2}, which the objective leaves free): "
-    "2266.9 fixed vs 2051.0 variables at K = 2, 15264.7 vs 14632.2 at K = 3 (module docstring)"))
+    "2273.9 fixed vs 2057.0 variables at K = 2, 13738.1 vs 14504.3 at K = 3 (module docstring)"))
 @pytest.mark.parametrize("k,strategy", CASES)
 def test_the_cumulative_costs_within_1_percent_either_way(planned, k, strategy):
     plans = planned(k, strategy)
