@@ -115,7 +115,7 @@ def run_one(generator, request, model_dirs=(CONFIG,)):
     # Another checkout's results (bench_posture_ab's base) are checked for their physics only:
     # today's result schema has fields older results lack (`message`).
     verified = result["status"] == "solved" and not verify_posture(
-        result, [str(d) for d in model_dirs], check_schema=PACKAGES == ROOT)
+        result, [str(d) for d in model_dirs], check_schema=PACKAGES.resolve() == ROOT)
     return result, elapsed, verified
 
 
