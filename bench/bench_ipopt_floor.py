@@ -31,7 +31,8 @@ import numpy as np
 
 from common import CONFIG, summary, write
 import bench_posture
-from bench_posture import PLANS, RANDOM_SETS, TimeSplit, generator_of, random_guess, warm_start
+from bench_posture import TimeSplit, generator_of
+from bench_posture_quality import problems   # bench_posture's problems, in its order
 from posture_generator.core import ModelLibrary
 from posture_generator.core import strategy
 
@@ -128,26 +129,6 @@ def replay(runs):
     return total, diverged
 
 
-def problems(library, random_count, seed):
-    """(label, generator, request) of bench_posture's problems: the plans' postures warm-started
-    along the plan (from this checkout's own solves), then the random guesses."""
-    out = []
-    for scenario, plan in PLANS.items():
-        generator, previous = generator_of(library, scenario), None
-        for contacts in plan:
-            request = {"contacts": contacts, **(warm_start(previous, contacts) if previous else {})}
-            result = generator.solve(request)
-            previous = result if result["status"] == "solved" else previous
-            out.append((f"{scenario} {contacts} plan", generator, request))
-    rng = np.random.default_rng(seed)   # bench_posture's guesses
-    generator = generator_of(library, "seed_s1_one_platform")
-    for contacts in RANDOM_SETS:
-        for _ in range(random_count):
-            out.append((f"seed_s1_one_platform {contacts} random", generator,
-                        {"contacts": contacts, "initial_guess": random_guess(generator.system, rng)}))
-    return out
-
-
 def measure(generator, request, runs):
     timings = {"solve_s": [], "ipopt_runs_s": [], "callbacks_s": [], "replay_s": []}
     diverged, iterations, verified = False, None, None
@@ -178,8 +159,11 @@ def main():
     args = parser.parse_args()
     bench_posture.SPLIT = TimeSplit()
     library = ModelLibrary([CONFIG], [CONFIG / "scenarios"])
-    records = []
-    for label, generator, request in problems(library, args.random, args.seed):
+    records, generators = [], {}
+    for scenario, contacts, start, request in problems(library, args.random, args.seed):
+        generator = generators.get(scenario) or generators.setdefault(
+            scenario, generator_of(library, scenario))
+        label = f"{scenario} {contacts} {start}"
         records.append({"problem": label, **measure(generator, request, args.runs)})
         r = records[-1]
         print(f"{label:60s} solve {r['solve_s'] * 1e3:6.1f} ms  replay {r['replay_s'] * 1e3:6.1f} ms"
