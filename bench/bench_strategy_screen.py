@@ -11,10 +11,10 @@ re-verified (tests/support/verify_posture.py). Figures per group ("seed 133", "h
 "chain8"): verified counts, Ipopt iterations (all, and in restoration), objective-phase runs
 that ended at their budget, and objectives worse / better than the default's by more than 5 %.
 Iterations and objectives repeat from run to run (the default's: 14825, 10084 and 5968
-iterations on 2026-12-24, as in issue 14's screens), though not exactly across orders of
-solves: the monotone variant below took 16104 iterations on the 133 solved right after each
-default solve, 16202 in a process that solved only the variant. The times are a screen's, not
-a benchmark's (bench_posture_ab.py alternates trees).
+iterations on 2026-12-24, as in issue 14's screens). The plan postures' warm starts are the
+default's solves, so a variant is scored on the default's requests: the monotone variant below
+took 16104 iterations on the 133 here, 16202 where its own solves warm-started the plans. The
+times are a screen's, not a benchmark's (bench_posture_ab.py alternates trees).
 
 The variant: `--newton JSON` updates strategy.NEWTON (the objective phase's Ipopt options),
 `--quasi-newton JSON` strategy.QUASI_NEWTON (the feasibility phase's), `--strategy JSON` sets
