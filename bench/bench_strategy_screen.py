@@ -76,11 +76,11 @@ class Counters:
 @contextlib.contextmanager
 def variant(newton, quasi_newton, constants):
     """The strategy with the variant's options and constants, restored afterwards."""
-    saved = (dict(strategy.NEWTON), dict(strategy.QUASI_NEWTON),
-             {name: getattr(strategy, name) for name in constants})
     for name in constants:
         if not hasattr(strategy, name):
             raise SystemExit(f"strategy has no constant {name!r}")
+    saved = (dict(strategy.NEWTON), dict(strategy.QUASI_NEWTON),
+             {name: getattr(strategy, name) for name in constants})
     strategy.NEWTON.update(newton)
     strategy.QUASI_NEWTON.update(quasi_newton)
     for name, value in constants.items():
