@@ -22,3 +22,17 @@ def pytest_sessionstart(session):
 def pytest_report_header(config):
     domain = getattr(config, "_contact_planning_domain", None)
     return [f"ROS_DOMAIN_ID {domain} (private: locked, checked empty)"] if domain is not None else []
+
+
+def pytest_terminal_summary(terminalreporter):
+    """What each rerun test failed with first: scripts/test.sh reruns tests that lose a DDS race,
+    and pytest-rerunfailures names them only ("R"), so a race a rerun absorbed left nothing to
+    diagnose it by."""
+    reruns = terminalreporter.stats.get("rerun", [])
+    if not reruns:
+        return
+    terminalreporter.section("reruns: what the earlier tries failed with")
+    for report in reruns:
+        terminalreporter.write_line(f"{report.nodeid} ({report.when}):")
+        for line in report.longreprtext.splitlines()[-30:]:
+            terminalreporter.write_line("    " + line)
