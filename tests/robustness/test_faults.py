@@ -295,9 +295,13 @@ def test_a_generator_frozen_longer_than_a_solve_time_limit_does_not_make_no_plan
     validate_json(plan_dict, "plan")
     assert plan_dict["status"] == "goal_reached", plan_dict["message"]
     assert [p["contacts"] for p in plan_dict["postures"]] == S2_PLAN
-    if generators == 2:  # the frozen solve was sent to the other generator
+    if generators == 2:  # the solve the freeze caught was sent to the other generator
         victim = f"/{names[0]}/solve_posture"
-        assert any(f["service"] == victim and f["request_id"] == frozen
+        # `frozen` is the solve the health reported just before SIGSTOP; that solve can end
+        # before the signal lands, and the generator then stops at this plan's next request
+        # (seen once: the only fault was frozen-2-0/4's, not the solve the health had reported)
+        assert any(f["service"] == victim and f["request_id"].startswith(f"{rid}/")
                    and f["fault"] in ("not_answering", "timed_out")
-                   for f in plan_dict.get("solver_faults", [])), plan_dict.get("solver_faults")
+                   for f in plan_dict.get("solver_faults", [])), \
+            (frozen, plan_dict.get("solver_faults"))
     ros_client.unsubscribe(events)
