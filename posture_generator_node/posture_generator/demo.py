@@ -330,6 +330,10 @@ def main(argv=None) -> int:
                 print(f"demo: {child.name} exited with {returncode} (log {child.log_path})",
                       file=sys.stderr)
         executor.shutdown(timeout_sec=2.0)
+        # The spinning thread must have left rclpy before the interpreter exits: a daemon thread
+        # still in the executor's wait when Python finalizes aborted the process ("terminate
+        # called without an active exception", exit -6) in 2 of 12 runs (rclpy#1484).
+        spinner.join(timeout=10.0)
         node.destroy_node()
         rclpy.try_shutdown()
 
