@@ -43,10 +43,11 @@ LONG = {"hessian": "exact", "max_iterations": 3000, "optimization_iterations": 3
         "tolerance": 1e-9, "time_limit_s": 120.0}
 
 
-def problems(library, random_count, seed):
-    """(scenario, contacts, start, request) of bench_posture's problems, in its order."""
+def problems(library, random_count, seed, plans=PLANS):
+    """(scenario, contacts, start, request) of bench_posture's problems, in its order: the plans'
+    postures warm-started along each plan, then random_count random guesses per one-platform set."""
     out = []
-    for scenario, plan in PLANS.items():
+    for scenario, plan in plans.items():
         generator = generator_of(library, scenario)
         previous = None
         for contacts in plan:
@@ -54,6 +55,8 @@ def problems(library, random_count, seed):
             result = generator.solve(copy.deepcopy(request))
             out.append((scenario, contacts, "plan", request))
             previous = result if result["status"] == "solved" else previous
+    if not random_count:
+        return out
     rng = np.random.default_rng(seed)
     generator = generator_of(library, "seed_s1_one_platform")
     for contacts in RANDOM_SETS:

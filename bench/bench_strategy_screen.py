@@ -35,7 +35,7 @@ import tempfile
 from pathlib import Path
 
 from common import CONFIG, write
-from bench_posture import PLANS, generator_of, heavy_libraries, run_one, warm_start
+from bench_posture import PLANS, generator_of, heavy_libraries, run_one
 from bench_posture_quality import problems   # bench_posture's 133, in its order
 from contact_planner.core.search import plan
 from contact_planner.planning_service import PlanningService
@@ -108,11 +108,8 @@ def seed_problems(library):
 def heavy_problems(into):
     """The heavy-stick plan postures, warm-started along the plan with the default strategy."""
     for (scenario, mass), (library, dirs) in heavy_libraries(into).items():
-        generator, previous = generator_of(library, scenario), None
-        for contacts in PLANS[scenario]:
-            request = {"contacts": contacts, **(warm_start(previous, contacts) if previous else {})}
-            result = generator.solve(copy.deepcopy(request))
-            previous = result if result["status"] == "solved" else previous
+        generator = generator_of(library, scenario)
+        for _, contacts, _, request in problems(library, 0, 1, {scenario: PLANS[scenario]}):
             yield "heavy", f"{scenario} {mass:g} kg {contacts}", generator, request, dirs
 
 
